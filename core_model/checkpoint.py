@@ -1,0 +1,131 @@
+"""Checkpoint folders: model.safetensors + config.json + the tokenizer they were trained with.
+
+Every way a checkpoint can fail to fit the code (missing file, truncated weights, unknown config
+field, a parameter of the wrong shape, a different vocabulary) raises CheckpointError naming it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from .config import ModelConfig
+from .model import TargetDependentUniter
+from .tokenizer import InstructionTokenizer, TokenizerError
+
+FORMAT = "tdu-checkpoint"
+VERSION = 1
+WEIGHTS, CONFIG, TOKENIZER_DIR = "model.safetensors", "config.json", "tokenizer"
+
+
+class CheckpointError(RuntimeError):
+    pass
+
+
+def save_checkpoint(folder: str | Path, model: TargetDependentUniter,
+                    tokenizer: InstructionTokenizer, extra: dict[str, Any] | None = None,
+                    dtype: torch.dtype | None = None) -> Path:
+    """Write a checkpoint; `dtype` (e.g. float16) shrinks a shipped model, None keeps it exact."""
+    from safetensors.torch import save_file
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    state = {k: (v.to(dtype) if dtype is not None and v.is_floating_point() else v)
+             .detach().contiguous().cpu() for k, v in model.state_dict().items()}
+    tmp = folder / (WEIGHTS + ".tmp")
+    save_file(state, str(tmp), metadata={"format": FORMAT})
+    tmp.replace(folder / WEIGHTS)  # a reader never sees half a file
+    tokenizer.save(folder / TOKENIZER_DIR)
+    cfg = model.config
+    meta = {
+        "format": FORMAT, "version": VERSION,
+        "model": cfg.to_dict(),
+        "tokenizer": {"name": tokenizer.name, "vocab_size": tokenizer.vocab_size,
+                      "fingerprint": tokenizer.fingerprint(), "folder": TOKENIZER_DIR},
+        "region_features": {"kind": cfg.region_features, "dim": cfg.feature_dim,
+                            "crop_size": cfg.crop_size if cfg.region_features == "cnn" else None},
+        "extra": extra or {},
+    }
+    (folder / CONFIG).write_text(json.dumps(meta, indent=2))
+    return folder
+
+
+def read_meta(folder: str | Path) -> dict[str, Any]:
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise CheckpointError(f"checkpoint {folder} is not a folder (expected {CONFIG} and "
+                              f"{WEIGHTS} inside)")
+    path = folder / CONFIG
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {folder} has no {CONFIG}")
+    try:
+        meta = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(f"{path} is not valid JSON ({exc}); the file may be truncated") \
+            from exc
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a tdu checkpoint config (format "
+                              f"{meta.get('format') if isinstance(meta, dict) else None!r})")
+    if meta.get("version") != VERSION:
+        raise CheckpointError(f"{path} has checkpoint version {meta.get('version')}; this tdu "
+                              f"reads version {VERSION}")
+    for key in ("model", "tokenizer"):
+        if key not in meta:
+            raise CheckpointError(f"{path} lacks the {key!r} section")
+    return meta
+
+
+def load_checkpoint(folder: str | Path, tokenizer: InstructionTokenizer | None = None
+                    ) -> tuple[TargetDependentUniter, InstructionTokenizer, dict[str, Any]]:
+    """(model in eval mode, its tokenizer, the config.json contents)."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+    folder = Path(folder)
+    meta = read_meta(folder)
+    try:
+        config = ModelConfig.from_dict(meta["model"])
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{folder / CONFIG}: model config does not fit this tdu: {exc}") \
+            from exc
+    if tokenizer is None:
+        tok_dir = folder / meta["tokenizer"].get("folder", TOKENIZER_DIR)
+        try:
+            tokenizer = InstructionTokenizer(tok_dir if tok_dir.is_dir()
+                                             else meta["tokenizer"].get("name"),
+                                             max_len=config.max_text_len)
+        except TokenizerError as exc:
+            raise CheckpointError(f"checkpoint {folder}: {exc}") from exc
+    if tokenizer.vocab_size != config.vocab_size:
+        raise CheckpointError(f"checkpoint {folder} was trained with a vocabulary of "
+                              f"{config.vocab_size} pieces; tokenizer {tokenizer.name} has "
+                              f"{tokenizer.vocab_size}")
+    want = meta["tokenizer"].get("fingerprint")
+    if want and tokenizer.fingerprint() != want:
+        raise CheckpointError(f"tokenizer {tokenizer.name} is not the one checkpoint {folder} "
+                              f"was trained with (vocabulary fingerprint {tokenizer.fingerprint()}"
+                              f" != {want})")
+    weights = folder / WEIGHTS
+    if not weights.is_file():
+        raise CheckpointError(f"checkpoint {folder} has no {WEIGHTS}")
+    try:
+        state = load_file(str(weights))
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise CheckpointError(f"{weights} cannot be read ({exc}); the file may be truncated or "
+                              f"not a safetensors file") from exc
+    model = TargetDependentUniter(config)
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    if missing or unexpected:
+        raise CheckpointError(f"{weights} does not fit the model its config describes: "
+                              f"missing {missing[:5]}{'...' if len(missing) > 5 else ''}, "
+                              f"unexpected {unexpected[:5]}{'...' if len(unexpected) > 5 else ''}")
+    for name, tensor in expected.items():
+        if tuple(state[name].shape) != tuple(tensor.shape):
+            raise CheckpointError(f"{weights}: parameter {name} has shape "
+                                  f"{list(state[name].shape)} in the file but "
+                                  f"{list(tensor.shape)} in the model its config describes")
+    model.load_state_dict({k: v.to(expected[k].dtype) for k, v in state.items()})
+    return model.eval(), tokenizer, meta

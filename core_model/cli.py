@@ -1,0 +1,41 @@
+"""The `tdu` command. Subcommands live next to the code they run and are imported on use."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, help). Each module has add_arguments(parser) and run(args) -> int | None.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "info": ("core_model.cli_info", "versions, the tokenizer in use, where checkpoints are found"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="tdu", description="Target-dependent UNITER: train, evaluate and debug a model that "
+        "finds the object a fetch instruction refers to. The viewer is `tdu-viewer`.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module)
+        importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return importlib.import_module(args._module).run(args) or 0
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

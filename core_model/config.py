@@ -1,0 +1,93 @@
+"""Model configurations: the paper's Table I and a demo size that trains on two CPU cores."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+@dataclass
+class ModelConfig:
+    # text
+    vocab_size: int = 30522
+    max_text_len: int = 60          # word pieces incl. [CLS] and [SEP] (UNITER's max_txt_len)
+    max_positions: int = 512
+    word_embedding_dim: int | None = None  # < hidden_size: factorised word table (ALBERT-style)
+    # transformer (post-LN BERT layers, paper Fig. 3)
+    hidden_size: int = 768
+    num_layers: int = 2
+    num_heads: int = 12
+    intermediate_size: int = 3072
+    dropout: float = 0.1
+    attention_dropout: float = 0.1
+    layer_norm_eps: float = 1e-12
+    # regions
+    region_features: str = "precomputed"  # "precomputed" (e.g. Faster R-CNN .npz) or "cnn"
+    feature_dim: int = 2048               # precomputed: its width; cnn: the encoder's output
+    crop_size: int = 48                   # cnn: each region is resized to crop_size x crop_size
+    cnn_channels: list[int] = field(default_factory=lambda: [32, 64, 128, 128])
+    share_target_embedder: bool = True    # the target uses the context embedder's weights
+    image_combine_projection: bool = True  # projection after feature + location are combined
+    # head
+    head_source: str = "cls"              # "cls": pooled [CLS]; "target": the target token
+    num_labels: int = 2
+
+    def __post_init__(self) -> None:
+        if self.hidden_size % self.num_heads:
+            raise ValueError(f"hidden_size {self.hidden_size} is not divisible by "
+                             f"num_heads {self.num_heads}")
+        if self.region_features not in ("precomputed", "cnn"):
+            raise ValueError(f"region_features must be 'precomputed' or 'cnn', "
+                             f"not {self.region_features!r}")
+        if self.head_source not in ("cls", "target"):
+            raise ValueError(f"head_source must be 'cls' or 'target', not {self.head_source!r}")
+        if self.max_text_len > self.max_positions:
+            raise ValueError(f"max_text_len {self.max_text_len} exceeds max_positions "
+                             f"{self.max_positions}")
+        if self.max_text_len < 3:
+            raise ValueError("max_text_len must leave room for [CLS], one piece and [SEP]")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> ModelConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown model config field(s): {', '.join(unknown)}")
+        return cls(**values)
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # Table I: 2 layers, hidden 768, 12 heads; 2048-d Faster R-CNN region features.
+    "paper": {},
+    # Trains in minutes on two cores; the built-in CNN reads each region's crop.
+    "demo": dict(hidden_size=256, num_heads=4, intermediate_size=1024, word_embedding_dim=64,
+                 max_positions=64, max_text_len=48, region_features="cnn", feature_dim=256,
+                 crop_size=40, cnn_channels=[32, 64, 96, 128]),
+    # For tests: a few hundred thousand parameters.
+    "tiny": dict(hidden_size=64, num_heads=4, intermediate_size=128, word_embedding_dim=32,
+                 max_positions=64, max_text_len=32, region_features="precomputed",
+                 feature_dim=16, dropout=0.0, attention_dropout=0.0),
+}
+
+
+def make_config(name_or_path: str | Path = "paper", **overrides: Any) -> ModelConfig:
+    """A preset name or a JSON file (a preset name under "preset" plus fields), then overrides."""
+    values: dict[str, Any]
+    if str(name_or_path) in PRESETS:
+        values = dict(PRESETS[str(name_or_path)])
+    else:
+        path = Path(name_or_path)
+        if not path.is_file():
+            raise ValueError(f"unknown config {str(name_or_path)!r}: use one of "
+                             f"{', '.join(PRESETS)} or a JSON file")
+        loaded = json.loads(path.read_text())
+        values = dict(PRESETS[loaded.pop("preset", "paper")])
+        values.update(loaded.get("model", loaded))
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    return ModelConfig.from_dict(values)

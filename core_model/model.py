@@ -1,0 +1,215 @@
+"""Target-dependent UNITER (Ishikawa & Sugiura, 2021), the whole model in one file.
+
+Sequence: [CLS] w1 .. wT [SEP] | target candidate | context region 1 .. N
+Token types: 0 text, 2 target, 1 context: the encoder has no positions on regions, so the type
+is what tells the target candidate from the same region in the context list.
+Regions arrive once per unique region of the batch (`regions`, `region_loc`) and are gathered
+into each sequence by index, so a scene's N candidates share one pass of the region encoder.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .config import ModelConfig
+from .region_encoder import build_region_encoder
+
+TEXT_TYPE, CONTEXT_TYPE, TARGET_TYPE = 0, 1, 2
+
+
+@dataclass
+class Batch:
+    """The padded batch the model takes. B sequences, T text pieces, N context slots, R regions."""
+
+    input_ids: torch.Tensor      # [B, T] long, 0 = [PAD]
+    text_mask: torch.Tensor      # [B, T] bool
+    regions: torch.Tensor        # [R, 3, S, S] uint8 crops or [R, D] precomputed features
+    region_loc: torch.Tensor     # [R, 7] float, [x1, y1, x2, y2, w, h, w*h] / image size
+    target_index: torch.Tensor   # [B] long, index into R
+    context_index: torch.Tensor  # [B, N] long, index into R (padding points at 0)
+    context_mask: torch.Tensor   # [B, N] bool
+    labels: torch.Tensor | None = None  # [B] long, 1 = the candidate is the target
+
+    def to(self, device: torch.device | str) -> Batch:
+        return Batch(**{f.name: None if getattr(self, f.name) is None
+                        else getattr(self, f.name).to(device) for f in fields(self)})
+
+    @property
+    def size(self) -> int:
+        return int(self.input_ids.shape[0])
+
+
+@dataclass
+class ModelOutput:
+    logits: torch.Tensor                       # [B, 2]
+    loss: torch.Tensor | None = None
+    attentions: tuple[torch.Tensor, ...] | None = None  # per layer [B, heads, L, L]
+    hidden: torch.Tensor | None = None         # [B, L, H] final layer
+    key_mask: torch.Tensor | None = None       # [B, L] bool
+
+    @property
+    def probs(self) -> torch.Tensor:
+        return self.logits.float().softmax(-1)[:, 1]
+
+
+class TextEmbedder(nn.Module):
+    """WordPiece ids and positions, combined, normalised (UNITER's text embeddings).
+
+    The paper concatenates the two embeddings and applies an FC layer; a linear map of
+    concatenated one-hot lookups is itself a sum of two lookups, so the sum is that layer.
+    """
+
+    def __init__(self, config: ModelConfig, token_type: nn.Embedding):
+        super().__init__()
+        dim = config.word_embedding_dim or config.hidden_size
+        self.word = nn.Embedding(config.vocab_size, dim, padding_idx=0)
+        self.word_projection = (nn.Linear(dim, config.hidden_size)
+                                if dim != config.hidden_size else nn.Identity())
+        self.position = nn.Embedding(config.max_positions, config.hidden_size)
+        self.token_type = token_type
+        self.norm = nn.LayerNorm(config.hidden_size, eps=config.layer_norm_eps)
+        self.dropout = nn.Dropout(config.dropout)
+
+    def forward(self, input_ids: torch.Tensor) -> torch.Tensor:
+        positions = torch.arange(input_ids.shape[1], device=input_ids.device)
+        types = torch.full_like(input_ids, TEXT_TYPE)
+        x = self.word_projection(self.word(input_ids)) + self.position(positions)[None] \
+            + self.token_type(types)
+        return self.dropout(self.norm(x))
+
+
+class ImageEmbedder(nn.Module):
+    """Region feature and 7-d location, each projected and normalised, combined, projected,
+    then the token type (context or target) added and normalised."""
+
+    def __init__(self, config: ModelConfig, token_type: nn.Embedding):
+        super().__init__()
+        h, eps = config.hidden_size, config.layer_norm_eps
+        self.feature = nn.Linear(config.feature_dim, h)
+        self.feature_norm = nn.LayerNorm(h, eps=eps)
+        self.location = nn.Linear(7, h)
+        self.location_norm = nn.LayerNorm(h, eps=eps)
+        self.combine = nn.Linear(h, h) if config.image_combine_projection else nn.Identity()
+        self.token_type = token_type
+        self.norm = nn.LayerNorm(h, eps=eps)
+        self.dropout = nn.Dropout(config.dropout)
+
+    def project(self, features: torch.Tensor, location: torch.Tensor) -> torch.Tensor:
+        """Per unique region: [R, D], [R, 7] -> [R, H], before the token type is known."""
+        return self.combine(self.feature_norm(self.feature(features))
+                            + self.location_norm(self.location(location)))
+
+    def forward(self, projected: torch.Tensor, token_type: int) -> torch.Tensor:
+        types = torch.full(projected.shape[:-1], token_type, dtype=torch.long,
+                           device=projected.device)
+        return self.dropout(self.norm(projected + self.token_type(types)))
+
+
+class SelfAttention(nn.Module):
+    """Multi-head self-attention that always computes (and can return) its probabilities."""
+
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        self.num_heads = config.num_heads
+        self.qkv = nn.Linear(config.hidden_size, 3 * config.hidden_size)
+        self.out = nn.Linear(config.hidden_size, config.hidden_size)
+        self.attention_dropout = nn.Dropout(config.attention_dropout)
+
+    def forward(self, x: torch.Tensor, key_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        b, length, h = x.shape
+        q, k, v = (t.view(b, length, self.num_heads, h // self.num_heads).transpose(1, 2)
+                   for t in self.qkv(x).split(h, dim=2))
+        scores = (q @ k.transpose(-2, -1)) / math.sqrt(h // self.num_heads)
+        scores = scores.masked_fill(~key_mask[:, None, None, :], float("-inf"))
+        probs = scores.softmax(dim=-1)
+        y = (self.attention_dropout(probs) @ v).transpose(1, 2).reshape(b, length, h)
+        return self.out(y), probs
+
+
+class TransformerLayer(nn.Module):
+    """Post-LN BERT layer: attention, residual + LN, FFN with erf-GELU, residual + LN."""
+
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        eps = config.layer_norm_eps
+        self.attention = SelfAttention(config)
+        self.attention_norm = nn.LayerNorm(config.hidden_size, eps=eps)
+        self.ffn_in = nn.Linear(config.hidden_size, config.intermediate_size)
+        self.ffn_out = nn.Linear(config.intermediate_size, config.hidden_size)
+        self.ffn_norm = nn.LayerNorm(config.hidden_size, eps=eps)
+        self.dropout = nn.Dropout(config.dropout)
+
+    def forward(self, x: torch.Tensor, key_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        a, probs = self.attention(x, key_mask)
+        x = self.attention_norm(x + self.dropout(a))
+        x = self.ffn_norm(x + self.dropout(self.ffn_out(F.gelu(self.ffn_in(x)))))
+        return x, probs
+
+
+class TargetDependentUniter(nn.Module):
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        self.config = config
+        self.region_encoder = build_region_encoder(config)
+        self.token_type = nn.Embedding(3, config.hidden_size)
+        self.text_embedder = TextEmbedder(config, self.token_type)
+        self.image_embedder = ImageEmbedder(config, self.token_type)
+        self.target_embedder = (self.image_embedder if config.share_target_embedder
+                                else ImageEmbedder(config, self.token_type))
+        self.layers = nn.ModuleList(TransformerLayer(config) for _ in range(config.num_layers))
+        self.pooler = nn.Linear(config.hidden_size, config.hidden_size)
+        self.classifier = nn.Linear(config.hidden_size, config.num_labels)
+        self.apply(self._init_weights)
+
+    @staticmethod
+    def _init_weights(module: nn.Module) -> None:
+        """UNITER/BERT init: N(0, 0.02) weights, zero biases, unit LayerNorms."""
+        if isinstance(module, (nn.Linear, nn.Embedding)):
+            nn.init.normal_(module.weight, std=0.02)
+            if isinstance(module, nn.Linear) and module.bias is not None:
+                nn.init.zeros_(module.bias)
+            if isinstance(module, nn.Embedding) and module.padding_idx is not None:
+                module.weight.data[module.padding_idx].zero_()
+        elif isinstance(module, nn.LayerNorm):
+            nn.init.ones_(module.weight)
+            nn.init.zeros_(module.bias)
+
+    def num_parameters(self, include_region_encoder: bool = False) -> int:
+        """The paper's 39 M counts the transformer side only, not the region detector."""
+        encoder = {id(p) for p in self.region_encoder.parameters()}
+        return sum(p.numel() for p in self.parameters()
+                   if include_region_encoder or id(p) not in encoder)
+
+    def embed(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """The input sequence [B, T + 1 + N, H] and its key mask [B, L]."""
+        text = self.text_embedder(batch.input_ids)
+        features = self.region_encoder(batch.regions)
+        context_projected = self.image_embedder.project(features, batch.region_loc)
+        target_projected = (context_projected if self.target_embedder is self.image_embedder
+                            else self.target_embedder.project(features, batch.region_loc))
+        target = self.target_embedder(target_projected[batch.target_index][:, None], TARGET_TYPE)
+        context = self.image_embedder(context_projected[batch.context_index], CONTEXT_TYPE)
+        x = torch.cat([text, target, context], dim=1)
+        ones = torch.ones_like(batch.target_index, dtype=torch.bool)[:, None]
+        return x, torch.cat([batch.text_mask, ones, batch.context_mask], dim=1)
+
+    def forward(self, batch: Batch, output_attentions: bool = False,
+                output_hidden: bool = False) -> ModelOutput:
+        x, key_mask = self.embed(batch)
+        attentions = []
+        for layer in self.layers:
+            x, probs = layer(x, key_mask)
+            if output_attentions:
+                attentions.append(probs)
+        token = 0 if self.config.head_source == "cls" else batch.input_ids.shape[1]
+        logits = self.classifier(torch.tanh(self.pooler(x[:, token])))
+        loss = (F.cross_entropy(logits.float(), batch.labels)
+                if batch.labels is not None else None)
+        return ModelOutput(logits=logits, loss=loss,
+                           attentions=tuple(attentions) if output_attentions else None,
+                           hidden=x if output_hidden else None, key_mask=key_mask)
