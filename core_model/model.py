@@ -64,22 +64,20 @@ class TextEmbedder(nn.Module):
     concatenated one-hot lookups is itself a sum of two lookups, so the sum is that layer.
     """
 
-    def __init__(self, config: ModelConfig, token_type: nn.Embedding):
+    def __init__(self, config: ModelConfig):
         super().__init__()
         dim = config.word_embedding_dim or config.hidden_size
         self.word = nn.Embedding(config.vocab_size, dim, padding_idx=0)
         self.word_projection = (nn.Linear(dim, config.hidden_size)
                                 if dim != config.hidden_size else nn.Identity())
         self.position = nn.Embedding(config.max_positions, config.hidden_size)
-        self.token_type = token_type
         self.norm = nn.LayerNorm(config.hidden_size, eps=config.layer_norm_eps)
         self.dropout = nn.Dropout(config.dropout)
 
-    def forward(self, input_ids: torch.Tensor) -> torch.Tensor:
+    def forward(self, input_ids: torch.Tensor, type_embedding: torch.Tensor) -> torch.Tensor:
         positions = torch.arange(input_ids.shape[1], device=input_ids.device)
-        types = torch.full_like(input_ids, TEXT_TYPE)
         x = self.word_projection(self.word(input_ids)) + self.position(positions)[None] \
-            + self.token_type(types)
+            + type_embedding
         return self.dropout(self.norm(x))
 
 
@@ -87,7 +85,7 @@ class ImageEmbedder(nn.Module):
     """Region feature and 7-d location, each projected and normalised, combined, projected,
     then the token type (context or target) added and normalised."""
 
-    def __init__(self, config: ModelConfig, token_type: nn.Embedding):
+    def __init__(self, config: ModelConfig):
         super().__init__()
         h, eps = config.hidden_size, config.layer_norm_eps
         self.feature = nn.Linear(config.feature_dim, h)
@@ -95,7 +93,6 @@ class ImageEmbedder(nn.Module):
         self.location = nn.Linear(7, h)
         self.location_norm = nn.LayerNorm(h, eps=eps)
         self.combine = nn.Linear(h, h) if config.image_combine_projection else nn.Identity()
-        self.token_type = token_type
         self.norm = nn.LayerNorm(h, eps=eps)
         self.dropout = nn.Dropout(config.dropout)
 
@@ -104,10 +101,8 @@ class ImageEmbedder(nn.Module):
         return self.combine(self.feature_norm(self.feature(features))
                             + self.location_norm(self.location(location)))
 
-    def forward(self, projected: torch.Tensor, token_type: int) -> torch.Tensor:
-        types = torch.full(projected.shape[:-1], token_type, dtype=torch.long,
-                           device=projected.device)
-        return self.dropout(self.norm(projected + self.token_type(types)))
+    def forward(self, projected: torch.Tensor, type_embedding: torch.Tensor) -> torch.Tensor:
+        return self.dropout(self.norm(projected + type_embedding))
 
 
 class SelfAttention(nn.Module):
@@ -156,11 +151,12 @@ class TargetDependentUniter(nn.Module):
         super().__init__()
         self.config = config
         self.region_encoder = build_region_encoder(config)
-        self.token_type = nn.Embedding(3, config.hidden_size)
-        self.text_embedder = TextEmbedder(config, self.token_type)
-        self.image_embedder = ImageEmbedder(config, self.token_type)
-        self.target_embedder = (self.image_embedder if config.share_target_embedder
-                                else ImageEmbedder(config, self.token_type))
+        self.token_type = nn.Embedding(3, config.hidden_size)  # shared by text and regions
+        self.text_embedder = TextEmbedder(config)
+        self.image_embedder = ImageEmbedder(config)
+        # A literal separate "Target Embedder" costs +1.6 M parameters; shared by default (§2.3).
+        self.separate_target_embedder = (None if config.share_target_embedder
+                                         else ImageEmbedder(config))
         self.layers = nn.ModuleList(TransformerLayer(config) for _ in range(config.num_layers))
         self.pooler = nn.Linear(config.hidden_size, config.hidden_size)
         self.classifier = nn.Linear(config.hidden_size, config.num_labels)
@@ -187,13 +183,15 @@ class TargetDependentUniter(nn.Module):
 
     def embed(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
         """The input sequence [B, T + 1 + N, H] and its key mask [B, L]."""
-        text = self.text_embedder(batch.input_ids)
+        types = self.token_type.weight
+        text = self.text_embedder(batch.input_ids, types[TEXT_TYPE])
         features = self.region_encoder(batch.regions)
         context_projected = self.image_embedder.project(features, batch.region_loc)
-        target_projected = (context_projected if self.target_embedder is self.image_embedder
-                            else self.target_embedder.project(features, batch.region_loc))
-        target = self.target_embedder(target_projected[batch.target_index][:, None], TARGET_TYPE)
-        context = self.image_embedder(context_projected[batch.context_index], CONTEXT_TYPE)
+        target_embedder = self.separate_target_embedder or self.image_embedder
+        target_projected = (context_projected if self.separate_target_embedder is None
+                            else target_embedder.project(features, batch.region_loc))
+        target = target_embedder(target_projected[batch.target_index][:, None], types[TARGET_TYPE])
+        context = self.image_embedder(context_projected[batch.context_index], types[CONTEXT_TYPE])
         x = torch.cat([text, target, context], dim=1)
         ones = torch.ones_like(batch.target_index, dtype=torch.bool)[:, None]
         return x, torch.cat([batch.text_mask, ones, batch.context_mask], dim=1)

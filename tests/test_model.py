@@ -1,0 +1,184 @@
+"""The model's contract: shapes, invariances, the target marker, attention maps, learning."""
+
+import numpy as np
+import pytest
+import torch
+
+from core_model import Batch, Scorer, TargetDependentUniter, make_config
+from core_model.batching import pad_ids, pad_index, scene_batch
+
+from .conftest import random_scene
+
+
+def make_batch(model, seed=0, text_lens=(7, 4, 9), region_counts=(5, 3, 6), extra_text=0,
+               extra_regions=0) -> Batch:
+    """Sequences over different scenes with different lengths, optionally padded further."""
+    g = torch.Generator().manual_seed(seed)
+    cfg = model.config
+    ids, contexts, targets, feats, locs = [], [], [], [], []
+    offset = 0
+    for t, n in zip(text_lens, region_counts, strict=True):
+        ids.append([101] + torch.randint(1000, 2000, (t - 2,), generator=g).tolist() + [102])
+        feats.append(torch.randn(n, cfg.feature_dim, generator=g))
+        xy = torch.rand(n, 2, generator=g) * 0.5
+        wh = torch.rand(n, 2, generator=g) * 0.4 + 0.05
+        loc = torch.cat([xy, xy + wh, wh, (wh[:, :1] * wh[:, 1:])], 1)
+        locs.append(loc)
+        contexts.append(list(range(offset, offset + n)))
+        targets.append(offset + int(torch.randint(0, n, (1,), generator=g)))
+        offset += n
+    input_ids, text_mask = pad_ids(ids)
+    if extra_text:
+        input_ids = torch.cat([input_ids, torch.zeros(len(ids), extra_text, dtype=torch.long)], 1)
+        text_mask = torch.cat([text_mask, torch.zeros(len(ids), extra_text, dtype=torch.bool)], 1)
+    context_index, context_mask = pad_index(contexts)
+    if extra_regions:
+        context_index = torch.cat([context_index,
+                                   torch.zeros(len(ids), extra_regions, dtype=torch.long)], 1)
+        context_mask = torch.cat([context_mask,
+                                  torch.zeros(len(ids), extra_regions, dtype=torch.bool)], 1)
+    return Batch(input_ids=input_ids, text_mask=text_mask, regions=torch.cat(feats),
+                 region_loc=torch.cat(locs), target_index=torch.tensor(targets),
+                 context_index=context_index, context_mask=context_mask,
+                 labels=torch.tensor([1, 0, 1]))
+
+
+def test_shapes(tiny_model):
+    batch = make_batch(tiny_model)
+    out = tiny_model(batch, output_attentions=True, output_hidden=True)
+    length = batch.input_ids.shape[1] + 1 + batch.context_index.shape[1]
+    assert out.logits.shape == (3, 2)
+    assert out.hidden.shape == (3, length, tiny_model.config.hidden_size)
+    assert len(out.attentions) == tiny_model.config.num_layers
+    assert all(a.shape == (3, tiny_model.config.num_heads, length, length) for a in out.attentions)
+    assert out.loss.ndim == 0 and torch.isfinite(out.loss)
+
+
+def test_paper_parameter_count_matches_the_paper():
+    model = TargetDependentUniter(make_config("paper"))
+    count = model.num_parameters()
+    assert abs(count - 39e6) / 39e6 <= 0.05, count
+    assert model.config.num_layers == 2 and model.config.hidden_size == 768
+    assert model.config.num_heads == 12 and model.config.intermediate_size == 3072
+
+
+def test_configs_are_overridable():
+    cfg = make_config("paper", num_layers=3, hidden_size=96, num_heads=4)
+    assert (cfg.num_layers, cfg.hidden_size, cfg.num_heads) == (3, 96, 4)
+    assert cfg.intermediate_size == 3072
+    with pytest.raises(ValueError, match="divisible"):
+        make_config("paper", hidden_size=100)
+    with pytest.raises(ValueError, match="unknown model config field"):
+        make_config("paper", hidden=1)
+    with pytest.raises(ValueError, match="unknown config"):
+        make_config("no-such-preset")
+
+
+def test_padding_does_not_change_p(tiny_model):
+    plain = tiny_model(make_batch(tiny_model)).logits
+    padded = tiny_model(make_batch(tiny_model, extra_text=11, extra_regions=7)).logits
+    torch.testing.assert_close(plain, padded, atol=1e-5, rtol=0)
+
+
+def test_order_of_context_regions_does_not_matter(tiny_model):
+    batch = make_batch(tiny_model)
+    perm = torch.stack([torch.randperm(batch.context_index.shape[1]) for _ in range(3)])
+    shuffled = Batch(**{**batch.__dict__,
+                        "context_index": batch.context_index.gather(1, perm),
+                        "context_mask": batch.context_mask.gather(1, perm)})
+    torch.testing.assert_close(tiny_model(batch).logits, tiny_model(shuffled).logits,
+                               atol=1e-5, rtol=0)
+
+
+def test_target_marker_matters(tiny_model):
+    """Which region carries the target marker changes the output, with the context unchanged;
+    and a region's target token differs from its own context token only by the token type."""
+    batch = make_batch(tiny_model)
+    other = batch.context_index[:, 0].clone()
+    same = other == batch.target_index
+    other[same] = batch.context_index[same, 1]
+    moved = Batch(**{**batch.__dict__, "target_index": other})
+    a = tiny_model(batch, output_hidden=True).hidden[:, 0]
+    b = tiny_model(moved, output_hidden=True).hidden[:, 0]
+    assert ((a - b).norm(dim=-1) / a.norm(dim=-1)).min() > 1e-3
+    assert (tiny_model(batch).logits - tiny_model(moved).logits).abs().max() > 1e-6
+    embedded, _ = tiny_model.embed(batch)
+    t = batch.input_ids.shape[1]
+    projected = tiny_model.image_embedder.project(batch.regions, batch.region_loc)
+    types = tiny_model.token_type.weight
+    as_context = tiny_model.image_embedder(projected[batch.target_index], types[1])
+    as_target = tiny_model.image_embedder(projected[batch.target_index], types[2])
+    torch.testing.assert_close(embedded[:, t], as_target)
+    assert (as_target - as_context).abs().max() > 1e-2
+
+
+def test_batched_scoring_equals_one_candidate_at_a_time(tiny_model, tokenizer):
+    scorer = Scorer(tiny_model, tokenizer)
+    scene = random_scene(9, tiny_model.config.feature_dim)
+    result = scorer.score(scene, "grab the red bottle next to the blue can")
+    prepared = scorer.prepare(scene)
+    ids = tokenizer.encode("grab the red bottle next to the blue can").ids
+    singles = [tiny_model(scene_batch(ids, prepared.regions, prepared.region_loc, [k])).probs
+               for k in range(len(scene))]
+    np.testing.assert_allclose(result.probs, torch.cat(singles).detach().numpy(), atol=1e-5,
+                               rtol=0)
+    assert len(set(np.round(result.probs, 6))) > 1  # candidates really differ
+
+
+def test_attention_rows_sum_to_one_and_padded_keys_get_zero(tiny_model):
+    batch = make_batch(tiny_model, extra_text=3, extra_regions=2)
+    out = tiny_model(batch, output_attentions=True)
+    for probs in out.attentions:
+        torch.testing.assert_close(probs.sum(-1), torch.ones(probs.shape[:-1]), atol=1e-5,
+                                   rtol=0)
+        assert (probs.masked_select(~out.key_mask[:, None, None, :]) == 0).all()
+        assert (probs.masked_select(out.key_mask[:, None, None, :]) > 0).all()
+
+
+def test_scorer_returns_labelled_attention(tiny_model, tokenizer):
+    scene = random_scene(4, tiny_model.config.feature_dim)
+    result = Scorer(tiny_model, tokenizer).score(scene, "pick the rectangle box", attention=True)
+    n, length = 4, len(result.encoding) + 1 + 4
+    assert result.attention.shape == (n, 2, 4, length, length)
+    assert result.labels[0] == "[CLS]" and result.labels[len(result.encoding) - 1] == "[SEP]"
+    assert result.labels[len(result.encoding)] == "[TARGET]"
+    assert result.labels[-4:] == ["region 0", "region 1", "region 2", "region 3"]
+    assert "rec" in result.labels and "##tangle" in result.labels
+
+
+def test_cnn_region_encoder_reads_crops(tokenizer):
+    torch.manual_seed(0)
+    model = TargetDependentUniter(make_config("demo", hidden_size=64, num_heads=2,
+                                              intermediate_size=64, feature_dim=32,
+                                              cnn_channels=[8, 16])).eval()
+    scene = random_scene(5, 32)
+    result = Scorer(model, tokenizer).score(scene, "grab the cup")
+    assert result.probs.shape == (5,)
+    darker = random_scene(5, 32)
+    darker.image = (darker.image // 3).astype(np.uint8)
+    assert not np.allclose(Scorer(model, tokenizer).score(darker, "grab the cup").probs,
+                           result.probs)
+
+
+def test_tiny_model_overfits_a_handful_of_samples():
+    torch.manual_seed(0)
+    model = TargetDependentUniter(make_config("tiny"))
+    batch = make_batch(model, seed=3, text_lens=(7, 4, 9, 6), region_counts=(5, 3, 6, 4))
+    batch.labels = torch.tensor([1, 0, 1, 0])
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    for _ in range(150):
+        opt.zero_grad()
+        loss = model(batch).loss
+        loss.backward()
+        opt.step()
+    assert model(batch).loss.item() < 0.05
+
+
+@pytest.mark.parametrize("overrides", [{"share_target_embedder": False}, {"head_source": "target"},
+                                       {"image_combine_projection": False}])
+def test_model_variants_run_and_count_their_parameters(overrides):
+    base = TargetDependentUniter(make_config("tiny"))
+    model = TargetDependentUniter(make_config("tiny", **overrides)).eval()
+    out = model(make_batch(model), output_attentions=True)
+    assert out.logits.shape == (3, 2) and torch.isfinite(out.logits).all()
+    assert model.num_parameters() != base.num_parameters() or "head_source" in overrides

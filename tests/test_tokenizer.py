@@ -1,0 +1,70 @@
+"""The tokenizer's per-word report, its limits and its errors."""
+
+import shutil
+
+import pytest
+
+from core_model.tokenizer import EmptyInstructionError, InstructionTokenizer, TokenizerError
+
+
+def test_split_word_is_reported(tokenizer):
+    enc = tokenizer.encode("Grab the white rectangle small box and put it in the lower right box")
+    assert enc.pieces[0] == "[CLS]" and enc.pieces[-1] == "[SEP]"
+    rect = next(w for w in enc.words if w.text == "rectangle")
+    assert rect.pieces == ["rec", "##tangle"] and rect.split and not rect.unknown
+    assert [w.text for w in enc.oov_words] == ["rectangle"]
+    assert [enc.pieces[p] for p in rect.positions] == ["rec", "##tangle"]
+    assert enc.piece_word[rect.positions[0]] == enc.words.index(rect)
+
+
+def test_unknown_characters_become_unk_and_are_reported(tokenizer):
+    enc = tokenizer.encode("赤いペットボトルを右上の箱に移動して")
+    unknown = [w.text for w in enc.words if w.unknown]
+    assert {"赤", "右", "箱"} <= set(unknown)
+    assert all(w.oov for w in enc.words if w.unknown)
+    emoji = tokenizer.encode("grab the 🍾 please")
+    assert [w.text for w in emoji.oov_words] == ["🍾"]
+
+
+def test_uppercase_is_folded_by_the_uncased_vocabulary(tokenizer):
+    assert tokenizer.encode("GRAB The Red CAN").ids == tokenizer.encode("grab the red can").ids
+
+
+@pytest.mark.parametrize("text", ["", "   ", "\n\t"])
+def test_empty_instruction_is_a_clear_error(tokenizer, text):
+    with pytest.raises(EmptyInstructionError, match="empty"):
+        tokenizer.encode(text)
+
+
+def test_instruction_without_pieces_is_a_clear_error(tokenizer):
+    with pytest.raises(EmptyInstructionError, match="no word pieces"):
+        tokenizer.encode("\u200b\u200b")
+
+
+def test_over_long_instruction_is_truncated_with_a_warning(tokenizer):
+    text = " ".join(["grab the red bottle"] * 40)
+    with pytest.warns(UserWarning, match="truncated to the first 20"):
+        enc = tokenizer.encode(text, max_len=20)
+    assert len(enc) == 20 and enc.truncated and enc.original_length > 100
+    assert enc.pieces[-1] == "[SEP]"
+    assert max(p for w in enc.words for p in w.positions) < 19
+
+
+def test_another_bert_tokenizer_folder_works(tokenizer, tmp_path):
+    only_vocab = tmp_path / "vocab-only"
+    only_vocab.mkdir()
+    shutil.copy(tokenizer.path / "vocab.txt", only_vocab / "vocab.txt")
+    other = InstructionTokenizer(only_vocab)
+    text = "grab the rectangle"
+    assert other.encode(text).pieces == tokenizer.encode(text).pieces
+    assert other.fingerprint() == tokenizer.fingerprint()
+
+
+def test_a_hub_name_is_refused_with_the_local_alternative():
+    with pytest.raises(TokenizerError, match="never downloads.*vocab.txt"):
+        InstructionTokenizer("bert-base-uncased")
+
+
+def test_a_folder_without_vocabulary_is_refused(tmp_path):
+    with pytest.raises(TokenizerError, match="neither vocab.txt nor tokenizer.json"):
+        InstructionTokenizer(tmp_path)
