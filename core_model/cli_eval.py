@@ -1,0 +1,52 @@
+"""`tdu eval`: accuracy, the Table IV confusion matrix, accuracy by instruction kind, and one
+JSON line per sample for the viewer and recordings."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .checkpoint import load_checkpoint
+from .dataset import MLUFIDataset
+from .evaluate import (accuracy_by_kind, confusion, format_report, predict, prediction_records,
+                       write_predictions)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--checkpoint", required=True, help="checkpoint folder (e.g. RUN/best)")
+    p.add_argument("--data", required=True)
+    p.add_argument("--split", default="test", choices=["train", "validation", "test"])
+    p.add_argument("--size", default="paper", help="samples: paper, all or a count")
+    p.add_argument("--data-seed", type=int, default=None,
+                   help="seed of the simulated detector (default: the checkpoint's training one)")
+    p.add_argument("--features", default=None, help="folder of per-image .npz region features")
+    p.add_argument("--predictions", default=None,
+                   help="where to write the per-sample JSON lines (default: "
+                        "CHECKPOINT/predictions-SPLIT.jsonl)")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    model, tokenizer, meta = load_checkpoint(args.checkpoint)
+    train_cfg = meta.get("extra", {}).get("train_config", {})
+    seed = args.data_seed if args.data_seed is not None else train_cfg.get("data_seed", 0)
+    size = None if args.size == "all" else args.size
+    dataset = MLUFIDataset(args.data, args.split, model.config, tokenizer, size=size, seed=seed,
+                           features_dir=args.features or train_cfg.get("features_dir"))
+    probs = predict(model, dataset)
+    labels = np.array([s.label for s in dataset.samples])
+    metrics = confusion(labels, probs > 0.5)
+    by_kind = accuracy_by_kind(dataset.samples, probs)
+    path = Path(args.predictions or Path(args.checkpoint) / f"predictions-{args.split}.jsonl")
+    write_predictions(path, prediction_records(dataset.samples, probs, args.split,
+                                               str(args.checkpoint)))
+    if args.json:
+        print(json.dumps({"metrics": metrics, "by_kind": by_kind, "predictions": str(path)},
+                         indent=2))
+    else:
+        print(format_report(metrics, by_kind))
+        print(f"predictions: {path}")
+    return 0

@@ -1,0 +1,91 @@
+"""`tdu train`: fine-tune with the paper's recipe; `--seeds N` reports mean +- std like Table II."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+from .config import make_config
+from .train import TrainConfig, parse_sizes, seeds_summary, train
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """--set key=value for model config fields; values are read as JSON when they parse."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--set wants key=value, got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    d = TrainConfig()
+    p.add_argument("--data", required=True, help="PFN-PIC-layout folder (real or `tdu synth`)")
+    p.add_argument("--config", default="paper", help="paper, demo or a JSON file")
+    p.add_argument("--out", required=True, help="run folder")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a model config field, e.g. --set num_layers=4")
+    p.add_argument("--steps", type=int, default=d.steps)
+    p.add_argument("--batch-size", type=int, default=d.batch_size)
+    p.add_argument("--lr", type=float, default=d.lr)
+    p.add_argument("--beta1", type=float, default=d.betas[0])
+    p.add_argument("--beta2", type=float, default=d.betas[1])
+    p.add_argument("--weight-decay", type=float, default=d.weight_decay)
+    p.add_argument("--warmup", type=float, default=d.warmup, help="fraction of the steps")
+    p.add_argument("--clip", type=float, default=d.clip, help="gradient norm clip")
+    p.add_argument("--dropout", type=float, default=None, help="hidden and attention dropout")
+    p.add_argument("--eval-every", type=int, default=d.eval_every)
+    p.add_argument("--log-every", type=int, default=d.log_every)
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--seeds", type=int, default=1, help="train N seeds (seed, seed+1, ...)")
+    p.add_argument("--data-seed", type=int, default=d.data_seed,
+                   help="seed of the simulated detector and the negative draw")
+    p.add_argument("--precision", choices=["bf16", "fp32"], default=d.precision)
+    p.add_argument("--freeze-region-encoder", action="store_true",
+                   help="train the transformer only (ablation (i) of Table II)")
+    p.add_argument("--per-image", type=int, default=d.per_image,
+                   help="samples of one image kept together in a batch")
+    p.add_argument("--sizes", default="paper",
+                   help="samples per split: paper, all, or TRAIN,VAL,TEST")
+    p.add_argument("--features", default=None, help="folder of per-image .npz region features")
+    p.add_argument("--init", default=None, help="pretraining run or checkpoint to start from")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run(args: argparse.Namespace) -> int:
+    overrides = parse_overrides(args.set)
+    if args.dropout is not None:
+        overrides.update(dropout=args.dropout, attention_dropout=args.dropout)
+    model_config = make_config(args.config, **overrides)
+    cfg = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
+                      betas=(args.beta1, args.beta2), weight_decay=args.weight_decay,
+                      warmup=args.warmup, clip=args.clip, eval_every=args.eval_every,
+                      log_every=args.log_every, seed=args.seed, precision=args.precision,
+                      freeze_region_encoder=args.freeze_region_encoder, per_image=args.per_image,
+                      sizes=parse_sizes(args.sizes), data_seed=args.data_seed,
+                      features_dir=args.features, init=args.init)
+    if args.seeds == 1:
+        summary = train(args.data, args.out, model_config, cfg, resume=args.resume,
+                        progress=not args.no_progress)
+        print(json.dumps(summary, indent=2))
+        return 0
+    summaries = []
+    for k in range(args.seeds):
+        seed_cfg = replace(cfg, seed=args.seed + k)
+        folder = Path(args.out) / f"seed{args.seed + k}"
+        resume = args.resume and (folder / "latest").is_dir()
+        summaries.append(train(args.data, folder, model_config, seed_cfg, resume=resume,
+                               progress=not args.no_progress))
+    result = seeds_summary(summaries)
+    (Path(args.out) / "seeds.json").write_text(json.dumps(result, indent=2))
+    print(f"test accuracy over {result['seeds']} seeds: {100 * result['test_accuracy_mean']:.1f}"
+          f" +- {100 * result['test_accuracy_std']:.1f} %")
+    return 0

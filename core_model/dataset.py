@@ -1,0 +1,180 @@
+"""Training and evaluation data: MLU-FI samples with their regions, batched for the model.
+
+Everything a batch needs (region crops or features, locations, word-piece ids) is computed once
+when the dataset is built and kept in memory, so collating is array slicing: on two cores the
+training step never waits for data (bench/bench_data.py measures it).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from .batching import pad_ids, pad_index
+from .boxes import location_features
+from .config import ModelConfig
+from .model import Batch
+from .pfnpic import ImageRecord, Split, load_split
+from .samples import PAPER_SPLIT_SIZES, Sample, image_samples, stable_seed, subsample_pairs
+from .scene import crop_regions, load_image
+from .tokenizer import InstructionTokenizer
+
+
+class DataConfigError(ValueError):
+    """The data folder does not fit the model (e.g. no features for a precomputed-feature model)."""
+
+
+@dataclass
+class ImageRegions:
+    boxes: np.ndarray     # [K, 4] xyxy pixels, the detector's regions
+    conf: np.ndarray      # [K]
+    loc: np.ndarray       # [K, 7]
+    inputs: np.ndarray    # [K, 3, S, S] uint8 crops, or [K, D] float32 features
+
+
+def dataset_domain(root: str | Path) -> str:
+    """'tabletop' or 'room' from a generated folder's synth.json; real PFN-PIC is tabletop."""
+    meta = Path(root) / "synth.json"
+    if meta.is_file():
+        return json.loads(meta.read_text()).get("domain", "tabletop")
+    return "tabletop"
+
+
+def detect_regions(record: ImageRecord, seed: int = 0,
+                   features_dir: Path | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The regions the model sees for an annotated image: the precomputed detector output when a
+    feature folder is given, else the simulated detector run on the ground-truth boxes."""
+    if features_dir is not None:
+        from .npz_features import read_region_features
+        regions = read_region_features(features_dir / (Path(record.image_file).stem + ".npz"),
+                                       width=record.width, height=record.height)
+        return regions.boxes, regions.conf
+    from .proposals import simulate_detections
+    det = simulate_detections(record.gt_boxes, record.width, record.height,
+                              seed=stable_seed(seed, "detector", record.image_file))
+    return det.boxes, det.scores
+
+
+class MLUFIDataset(torch.utils.data.Dataset):
+    """One split of a PFN-PIC-layout folder as balanced MLU-FI samples.
+
+    size: "paper" (the paper's counts for the domain), an int, or None (every sample).
+    """
+
+    def __init__(self, root: str | Path, split: str, config: ModelConfig,
+                 tokenizer: InstructionTokenizer, *, size: int | str | None = "paper",
+                 seed: int = 0, features_dir: str | Path | None = None, progress: bool = True,
+                 max_problems_shown: int = 10):
+        self.root, self.split, self.config, self.seed = Path(root), split, config, seed
+        self.domain = dataset_domain(root)
+        self.features_dir = Path(features_dir) if features_dir else None
+        if config.region_features == "precomputed" and self.features_dir is None:
+            raise DataConfigError(
+                f"the model reads precomputed {config.feature_dim}-d region features; pass the "
+                f"folder of per-image .npz files (--features DIR), or use a config with "
+                f"region_features='cnn' (e.g. --config demo)")
+        loaded: Split = load_split(self.root, split)
+        self.problems = loaded.problems
+        for p in loaded.problems[:max_problems_shown]:
+            print(f"warning: {p}", file=sys.stderr)
+        if len(loaded.problems) > max_problems_shown:
+            print(f"warning: ... and {len(loaded.problems) - max_problems_shown} more problems "
+                  f"in {split} (tdu data check {root})", file=sys.stderr)
+        if isinstance(size, str):
+            size = PAPER_SPLIT_SIZES[self.domain][split] if size == "paper" else int(size)
+
+        self.records = {r.image_file: r for r in loaded.records}
+        detections = {name: detect_regions(r, seed, self.features_dir)
+                      for name, r in self.records.items()}
+        samples: list[Sample] = []
+        for name, record in self.records.items():
+            samples += image_samples(record, detections[name][0], seed)
+        self.samples = subsample_pairs(samples, size, seed, split)
+        if not self.samples:
+            raise DataConfigError(f"{root} split {split!r} gives no samples "
+                                  f"({len(self.records)} images, {len(loaded.problems)} problems)")
+
+        used = sorted({s.image_file for s in self.samples})
+        self.regions: dict[str, ImageRegions] = {}
+        for name in tqdm(used, desc=f"regions {split}", disable=not progress, leave=False):
+            record = self.records[name]
+            boxes, conf = detections[name]
+            self.regions[name] = ImageRegions(
+                boxes=boxes, conf=conf, loc=location_features(boxes, record.width, record.height),
+                inputs=self._region_inputs(record, boxes))
+        cache: dict[str, list[int]] = {}
+        for s in self.samples:
+            if s.instruction not in cache:
+                cache[s.instruction] = tokenizer.encode(s.instruction, config.max_text_len).ids
+        self.token_ids = [cache[s.instruction] for s in self.samples]
+        self.pad_id = tokenizer.pad_id
+
+    def _region_inputs(self, record: ImageRecord, boxes: np.ndarray) -> np.ndarray:
+        if self.config.region_features == "cnn":
+            return crop_regions(load_image(record.image_path), boxes, self.config.crop_size)
+        from .npz_features import read_region_features
+        feats = read_region_features(self.features_dir / (Path(record.image_file).stem + ".npz"),
+                                     width=record.width, height=record.height,
+                                     expected_dim=self.config.feature_dim)
+        return feats.features
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, index: int) -> int:
+        return index
+
+    def collate(self, indices: list[int]) -> Batch:
+        """Regions of each image in the batch appear once; sequences index into them."""
+        offsets: dict[str, int] = {}
+        inputs, locs = [], []
+        for i in indices:
+            name = self.samples[i].image_file
+            if name not in offsets:
+                offsets[name] = sum(len(x) for x in locs)
+                inputs.append(self.regions[name].inputs)
+                locs.append(self.regions[name].loc)
+        targets, contexts = [], []
+        for i in indices:
+            s = self.samples[i]
+            start = offsets[s.image_file]
+            targets.append(start + s.cand_idx)
+            contexts.append(range(start, start + len(self.regions[s.image_file].boxes)))
+        input_ids, text_mask = pad_ids([self.token_ids[i] for i in indices], self.pad_id)
+        context_index, context_mask = pad_index(contexts)
+        regions = torch.from_numpy(np.concatenate(inputs))
+        return Batch(input_ids=input_ids, text_mask=text_mask, regions=regions,
+                     region_loc=torch.from_numpy(np.concatenate(locs)),
+                     target_index=torch.tensor(targets), context_index=context_index,
+                     context_mask=context_mask,
+                     labels=torch.tensor([self.samples[i].label for i in indices]))
+
+    def eval_batches(self, batch_size: int) -> Iterator[list[int]]:
+        """In dataset order, which keeps an image's samples together."""
+        for start in range(0, len(self), batch_size):
+            yield list(range(start, min(len(self), start + batch_size)))
+
+
+def training_order(dataset: MLUFIDataset, batch_size: int, epoch: int, seed: int,
+                   per_image: int = 4) -> list[list[int]]:
+    """The batches of one epoch, a pure function of (seed, epoch) so a resumed run replays them.
+
+    Samples are shuffled in chunks of up to `per_image` from the same image, so a batch of 32
+    covers ~8 images and the region encoder runs on ~8 images' regions rather than 32's."""
+    rng = np.random.default_rng(stable_seed(seed, "order", epoch))
+    by_image: dict[str, list[int]] = {}
+    for i, s in enumerate(dataset.samples):
+        by_image.setdefault(s.image_file, []).append(i)
+    chunks: list[list[int]] = []
+    for name in sorted(by_image):
+        idx = rng.permutation(by_image[name]).tolist()
+        chunks += [idx[k:k + per_image] for k in range(0, len(idx), per_image)]
+    order = [i for c in rng.permutation(len(chunks)) for i in chunks[c]]
+    return [order[k:k + batch_size] for k in range(0, len(order) - batch_size + 1, batch_size)]

@@ -1,0 +1,110 @@
+"""The paper's evaluation: accuracy at p > 0.5, the Table IV confusion matrix, and a breakdown
+by instruction kind; plus the per-sample predictions file the viewer and recordings read."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .samples import Sample
+
+
+@torch.inference_mode()
+def predict(model, dataset, batch_size: int = 64) -> np.ndarray:
+    """p(target) for every sample of a dataset, in its order."""
+    was_training = model.training
+    model.eval()
+    probs = [model(dataset.collate(idx)).probs for idx in dataset.eval_batches(batch_size)]
+    model.train(was_training)
+    return torch.cat(probs).numpy()
+
+
+def confusion(labels: np.ndarray, predicted: np.ndarray) -> dict:
+    labels, predicted = np.asarray(labels).astype(bool), np.asarray(predicted).astype(bool)
+    tp = int((labels & predicted).sum())
+    tn = int((~labels & ~predicted).sum())
+    fp = int((~labels & predicted).sum())
+    fn = int((labels & ~predicted).sum())
+    n = tp + tn + fp + fn
+    return {"accuracy": (tp + tn) / n if n else float("nan"), "tp": tp, "tn": tn, "fp": fp,
+            "fn": fn, "n": n}
+
+
+def kind_groups(info: dict) -> list[str]:
+    """The breakdown groups one instruction falls in (generated data records its kinds)."""
+    kinds = set(info.get("kinds") or [])
+    if not kinds:
+        return ["all"]
+    groups = ["all"]
+    content = kinds - {"destination", "paraphrase", "casual"}
+    if content <= {"attribute"}:
+        groups.append("attribute only")
+    for k in ("location", "relation"):
+        if k in kinds:
+            groups.append(k)
+    if info.get("needs_context"):
+        groups.append("needs context")
+    if info.get("misspelled"):
+        groups.append("misspelled")
+    if info.get("planted"):
+        groups.append(f"planted {info['planted']}")
+    return groups
+
+
+def accuracy_by_kind(samples: Iterable[Sample], probs: np.ndarray) -> dict[str, dict]:
+    groups: dict[str, tuple[list[int], list[bool]]] = {}
+    for s, p in zip(samples, probs, strict=True):
+        for g in kind_groups(s.info):
+            labels, preds = groups.setdefault(g, ([], []))
+            labels.append(s.label)
+            preds.append(bool(p > 0.5))
+    return {g: confusion(np.array(lab), np.array(pred)) for g, (lab, pred) in groups.items()}
+
+
+def prediction_records(samples: Iterable[Sample], probs: np.ndarray, split: str,
+                       checkpoint: str) -> list[dict]:
+    out = []
+    for s, p in zip(samples, probs, strict=True):
+        pred = int(p > 0.5)
+        out.append({"id": s.id, "split": split, "image_file": s.image_file,
+                    "instruction": s.instruction, "cand_idx": s.cand_idx,
+                    "cand_box": s.cand_box, "target_box": s.gt_box, "iou": s.iou,
+                    "label": s.label, "p": float(p), "pred": pred,
+                    "outcome": outcome(s.label, pred), "object_index": s.object_index,
+                    "instruction_index": s.instruction_index, "info": s.info,
+                    "checkpoint": checkpoint})
+    return out
+
+
+def outcome(label: int, pred: int) -> str:
+    return {(1, 1): "TP", (0, 0): "TN", (0, 1): "FP", (1, 0): "FN"}[(int(label), int(pred))]
+
+
+def write_predictions(path: str | Path, records: list[dict]) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "w") as f:
+        for r in records:
+            f.write(json.dumps(r) + "\n")
+    tmp.replace(path)
+
+
+def read_predictions(path: str | Path) -> list[dict]:
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def format_report(metrics: dict, by_kind: dict[str, dict]) -> str:
+    lines = [f"accuracy {metrics['accuracy']:.4f} on {metrics['n']} samples",
+             "confusion matrix (paper Table IV):",
+             f"  TP {metrics['tp']:6d}   FN {metrics['fn']:6d}",
+             f"  FP {metrics['fp']:6d}   TN {metrics['tn']:6d}",
+             "accuracy by instruction kind:"]
+    for group, m in sorted(by_kind.items(), key=lambda kv: (kv[0] != "all", kv[0])):
+        lines.append(f"  {group:18s} {m['accuracy']:.4f}  (n={m['n']})")
+    return "\n".join(lines)

@@ -1,0 +1,106 @@
+"""MLU-FI samples as the paper builds them: detector regions labelled by IoU with the target.
+
+A region with IoU > 0.7 with the target's box is a positive candidate, one with IoU < 0.3 a
+negative, anything between is dropped; one negative is drawn per positive so the classes balance.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import warnings
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .boxes import iou_matrix
+from .pfnpic import ImageRecord
+
+POSITIVE_IOU, NEGATIVE_IOU = 0.7, 0.3
+
+# The paper's sample counts after balancing (section V-A).
+PAPER_SPLIT_SIZES: dict[str, dict[str, int]] = {
+    "tabletop": {"train": 63_330, "validation": 710, "test": 612},   # PFN-PIC
+    "room": {"train": 2_048, "validation": 210, "test": 232},        # WRS-UniALT
+}
+
+
+@dataclass
+class Sample:
+    id: str
+    image_file: str
+    object_index: int
+    instruction_index: int
+    instruction: str
+    cand_idx: int            # index into the image's region list
+    cand_box: list[float]    # xyxy pixels
+    gt_box: list[float]
+    iou: float
+    label: int               # 1: the candidate is the target
+    info: dict = field(default_factory=dict)  # generated data: kinds, needs_context, planted, ...
+
+    @property
+    def pair(self) -> tuple[str, int, int]:
+        """The (image, object, instruction) a positive and its negative share."""
+        return self.image_file, self.object_index, self.instruction_index
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def stable_seed(*parts: object) -> int:
+    """A seed that depends only on its parts, so one image's samples never depend on the others."""
+    digest = hashlib.sha256("/".join(map(str, parts)).encode()).digest()
+    return int.from_bytes(digest[:8], "little")
+
+
+def label_regions(regions: np.ndarray, gt_box: np.ndarray) -> tuple[int | None, np.ndarray,
+                                                                     np.ndarray]:
+    """(best positive region or None, negative pool, IoU of every region with the target)."""
+    ious = iou_matrix(regions, gt_box[None])[:, 0]
+    best = int(np.argmax(ious)) if len(ious) else None
+    positive = best if best is not None and ious[best] > POSITIVE_IOU else None
+    return positive, np.where(ious < NEGATIVE_IOU)[0], ious
+
+
+def image_samples(record: ImageRecord, regions: np.ndarray, seed: int = 0) -> list[Sample]:
+    """Every (object, instruction) of one image with a positive region gives a positive and one
+    uniformly drawn negative; pairs without a region above 0.7 give nothing."""
+    rng = np.random.default_rng(stable_seed(seed, record.image_file))
+    stem = record.image_file.rsplit(".", 1)[0]
+    out: list[Sample] = []
+    for obj in record.objects:
+        positive, negatives, ious = label_regions(regions, obj.box_xyxy)
+        if positive is None or len(negatives) == 0:
+            continue
+        infos = obj.extra.get("instruction_info") or []
+        for k, instruction in enumerate(obj.instructions):
+            info = dict(infos[k]) if k < len(infos) and isinstance(infos[k], dict) else {}
+            for cand, label in ((positive, 1), (int(rng.choice(negatives)), 0)):
+                out.append(Sample(
+                    id=f"{stem}-o{obj.index}-i{k}-r{cand}", image_file=record.image_file,
+                    object_index=obj.index, instruction_index=k, instruction=instruction,
+                    cand_idx=cand, cand_box=[round(float(v), 2) for v in regions[cand]],
+                    gt_box=[round(float(v), 2) for v in obj.box_xyxy],
+                    iou=round(float(ious[cand]), 4), label=label, info=info))
+    return out
+
+
+def subsample_pairs(samples: list[Sample], size: int | None, seed: int = 0,
+                    split: str = "") -> list[Sample]:
+    """Keep `size` samples (rounded down to whole positive/negative pairs), drawn by pair, so the
+    classes stay balanced. Fewer available than asked: keep all, with a warning."""
+    if size is None:
+        return samples
+    pairs: dict[tuple, list[Sample]] = {}
+    for s in samples:
+        pairs.setdefault(s.pair, []).append(s)
+    keys = sorted(pairs)
+    want = size // 2
+    if want > len(keys):
+        warnings.warn(f"{split or 'split'}: {size} samples asked for, only {2 * len(keys)} "
+                      f"available; using all of them (generate more images for the full size)",
+                      stacklevel=2)
+        return samples
+    rng = np.random.default_rng(stable_seed(seed, split, "subsample"))
+    chosen = {keys[i] for i in rng.choice(len(keys), size=want, replace=False)}
+    return [s for s in samples if s.pair in chosen]

@@ -1,0 +1,285 @@
+"""Fine-tuning with the paper's recipe (Table I), exact resume, and DDP on the CPU.
+
+Run folder:
+  metrics.jsonl          one JSON object per log step and per evaluation
+  latest/                checkpoint + trainer_state.pt (optimizer, schedule, data position, RNG)
+  best/                  checkpoint at the best validation accuracy so far
+  summary.json           written at the end: best step, its validation and test accuracy
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from tqdm import tqdm
+
+from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from .config import ModelConfig, make_config
+from .dataset import MLUFIDataset, training_order
+from .evaluate import confusion, predict
+from .model import TargetDependentUniter
+from .tokenizer import InstructionTokenizer
+
+STATE_FILE = "trainer_state.pt"
+
+
+@dataclass
+class TrainConfig:
+    """Table I of the paper; warm-up and clipping as UNITER's fine-tuning configs (notes §5)."""
+
+    steps: int = 20_000
+    batch_size: int = 8
+    lr: float = 8e-5
+    betas: tuple[float, float] = (0.9, 0.98)
+    eps: float = 1e-6
+    weight_decay: float = 0.01
+    warmup: float = 0.1           # fraction of the steps
+    clip: float = 2.0
+    eval_every: int = 2_000
+    log_every: int = 50
+    seed: int = 0
+    precision: str = "bf16"       # bf16 autocast (AMX) or fp32
+    freeze_region_encoder: bool = False
+    per_image: int = 4            # samples of one image kept together in a batch
+    sizes: dict[str, int | str | None] = field(
+        default_factory=lambda: {"train": "paper", "validation": "paper", "test": "paper"})
+    data_seed: int = 0
+    features_dir: str | None = None
+    init: str | None = None       # a pretraining run or checkpoint to start from
+
+
+def learning_rate(step: int, cfg: TrainConfig) -> float:
+    """Linear warm-up, then linear decay to zero (UNITER's warmup_linear)."""
+    warm = max(1, int(cfg.warmup * cfg.steps))
+    if step < warm:
+        return cfg.lr * (step + 1) / warm
+    return cfg.lr * max(1e-8 / cfg.lr, (cfg.steps - step) / max(1, cfg.steps - warm))
+
+
+def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
+    """AdamW; no weight decay on biases, LayerNorms and other 1-d parameters."""
+    params = [p for p in model.parameters() if p.requires_grad]
+    decay = [p for p in params if p.ndim >= 2]
+    no_decay = [p for p in params if p.ndim < 2]
+    return torch.optim.AdamW([{"params": decay, "weight_decay": cfg.weight_decay},
+                              {"params": no_decay, "weight_decay": 0.0}],
+                             lr=cfg.lr, betas=cfg.betas, eps=cfg.eps, fused=True)
+
+
+def set_region_encoder_frozen(model: TargetDependentUniter, frozen: bool) -> None:
+    for p in model.region_encoder.parameters():
+        p.requires_grad_(not frozen)
+
+
+class Run:
+    """The run folder: metrics log and checkpoints, written by rank 0 only."""
+
+    def __init__(self, out: Path, rank: int):
+        self.out, self.rank = out, rank
+        if rank == 0:
+            out.mkdir(parents=True, exist_ok=True)
+
+    def log(self, record: dict) -> None:
+        if self.rank == 0:
+            with open(self.out / "metrics.jsonl", "a") as f:
+                f.write(json.dumps(record) + "\n")
+
+    def save(self, name: str, model, tokenizer, extra: dict, state: dict | None = None) -> None:
+        if self.rank != 0:
+            return
+        folder = save_checkpoint(self.out / name, model, tokenizer, extra=extra)
+        if state is not None:
+            tmp = folder / (STATE_FILE + ".tmp")
+            torch.save(state, tmp)
+            tmp.replace(folder / STATE_FILE)
+
+
+def distributed() -> tuple[int, int]:
+    """(rank, world size); starts the gloo process group under torchrun."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("gloo")
+    return (dist.get_rank(), world) if world > 1 else (0, 1)
+
+
+def initial_model(model_config: ModelConfig, cfg: TrainConfig,
+                  tokenizer: InstructionTokenizer) -> TargetDependentUniter:
+    torch.manual_seed(cfg.seed)
+    model = TargetDependentUniter(model_config)
+    if cfg.init:
+        from .pretrain import load_backbone
+        load_backbone(model, cfg.init, tokenizer)
+    return model
+
+
+def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: TrainConfig, *,
+          resume: bool = False, progress: bool = True) -> dict:
+    """Train, evaluating every cfg.eval_every steps; returns the summary written to summary.json."""
+    rank, world = distributed()
+    out = Path(out)
+    latest = out / "latest"
+    if not resume and (latest / STATE_FILE).is_file():
+        raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or "
+                              f"choose another --out")
+    if cfg.batch_size % world:
+        raise ValueError(f"batch size {cfg.batch_size} does not split over {world} processes")
+
+    tokenizer = InstructionTokenizer(max_len=model_config.max_text_len)
+    state = None
+    if resume:
+        if not (latest / STATE_FILE).is_file():
+            raise CheckpointError(f"nothing to resume: {latest / STATE_FILE} does not exist")
+        model, tokenizer, meta = load_checkpoint(latest)
+        if meta["model"] != model_config.to_dict():
+            raise CheckpointError(f"{latest} was trained with another model config; resume "
+                                  f"with the same --config")
+        state = torch.load(latest / STATE_FILE, weights_only=False)
+        cfg = TrainConfig(**{**state["train_config"], "steps": cfg.steps})
+    else:
+        model = initial_model(model_config, cfg, tokenizer)
+    set_region_encoder_frozen(model, cfg.freeze_region_encoder)
+
+    datasets = {split: MLUFIDataset(data, split, model_config, tokenizer,
+                                    size=cfg.sizes.get(split, "paper"), seed=cfg.data_seed,
+                                    features_dir=cfg.features_dir, progress=progress and rank == 0)
+                for split in ("train", "validation", "test")}
+    train_set = datasets["train"]
+    if len(train_set) < cfg.batch_size:
+        raise ValueError(f"the train split has {len(train_set)} samples, fewer than one batch")
+
+    optimizer = make_optimizer(model, cfg)
+    step, best = 0, {"accuracy": -1.0}
+    if state is not None:
+        optimizer.load_state_dict(state["optimizer"])
+        step, best = state["step"], state["best"]
+        torch.set_rng_state(state["torch_rng"])
+    ddp = (torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model)
+    run = Run(out, rank)
+    if rank == 0 and not resume:
+        (out / "train_config.json").write_text(json.dumps(
+            {"model": model_config.to_dict(), "train": asdict(cfg), "data": str(data),
+             "world_size": world, "sizes": {k: len(v) for k, v in datasets.items()}}, indent=2))
+
+    batches_per_epoch = len(training_order(train_set, cfg.batch_size, 0, cfg.seed, cfg.per_image))
+    autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
+    bar = tqdm(total=cfg.steps, initial=step, disable=not progress or rank != 0,
+               desc="train", dynamic_ncols=True)
+    window: list[tuple[float, float, int]] = []
+    tick = time.perf_counter()
+    extra = {"train_config": asdict(cfg), "data": str(data)}
+    order_epoch, order = -1, []
+    while step < cfg.steps:
+        epoch, position = divmod(step, batches_per_epoch)
+        if epoch != order_epoch:
+            order = training_order(train_set, cfg.batch_size, epoch, cfg.seed, cfg.per_image)
+            order_epoch = epoch
+        indices = order[position]
+        shard = indices[rank * (len(indices) // world):(rank + 1) * (len(indices) // world)]
+        batch = train_set.collate(shard)
+        model.train()
+        if cfg.freeze_region_encoder:
+            model.region_encoder.eval()
+        for group in optimizer.param_groups:
+            group["lr"] = learning_rate(step, cfg)
+        with autocast:
+            out_ = ddp(batch)
+        optimizer.zero_grad(set_to_none=True)
+        out_.loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
+        optimizer.step()
+        step += 1
+        stats = torch.stack([out_.loss.detach().float(),
+                             (out_.logits.argmax(-1) == batch.labels).float().mean()])
+        if world > 1:  # log the global batch's figures, not rank 0's shard
+            dist.all_reduce(stats)
+            stats /= world
+        window.append((float(stats[0]), float(stats[1]), len(shard) * world))
+        bar.update(1)
+        if step % cfg.log_every == 0 or step == cfg.steps:
+            now = time.perf_counter()
+            loss = float(np.mean([w[0] for w in window]))
+            acc = float(np.mean([w[1] for w in window]))
+            rate = sum(w[2] for w in window) / max(now - tick, 1e-9)
+            bar.set_postfix(loss=f"{loss:.4f}", acc=f"{acc:.3f}", samples_s=f"{rate:.0f}")
+            run.log({"step": step, "loss": loss, "accuracy": acc, "lr": learning_rate(step - 1, cfg),
+                     "grad_norm": float(grad_norm), "samples_per_s": rate})
+            window, tick = [], now
+        if step % cfg.eval_every == 0 or step == cfg.steps:
+            if rank == 0:
+                best = evaluate_and_save(model, tokenizer, datasets, run, step, best, extra)
+            state = {"optimizer": optimizer.state_dict(), "step": step, "best": best,
+                     "torch_rng": torch.get_rng_state(), "train_config": asdict(cfg)}
+            run.save("latest", model, tokenizer, extra={**extra, "step": step}, state=state)
+            if world > 1:
+                dist.barrier()
+            tick = time.perf_counter()
+    bar.close()
+    sync = ranks_max_difference(model) if world > 1 else 0.0
+    summary = {"world_size": world, "ranks_max_weight_difference": sync,
+               "best_step": best.get("step"), "validation_accuracy": best.get("accuracy"),
+               "test_accuracy": best.get("test_accuracy"), "test_confusion": best.get("test"),
+               "steps": step, "sizes": {k: len(v) for k, v in datasets.items()}}
+    if rank == 0:
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def ranks_max_difference(model: torch.nn.Module) -> float:
+    """Largest |weight - rank 0's weight| over all ranks: 0.0 when DDP kept one model."""
+    worst = torch.zeros(())
+    for p in model.parameters():
+        reference = p.detach().clone()
+        dist.broadcast(reference, src=0)
+        worst = torch.maximum(worst, (p.detach() - reference).abs().max())
+    dist.all_reduce(worst, op=dist.ReduceOp.MAX)
+    return float(worst)
+
+
+def evaluate_and_save(model, tokenizer, datasets, run: Run, step: int, best: dict,
+                      extra: dict) -> dict:
+    """The paper's protocol: evaluate validation and test, keep the test figure at the best
+    validation accuracy."""
+    results = {}
+    for split in ("validation", "test"):
+        ds = datasets[split]
+        probs = predict(model, ds)
+        labels = np.array([s.label for s in ds.samples])
+        results[split] = confusion(labels, probs > 0.5)
+        run.log({"step": step, "split": split, **results[split]})
+    if results["validation"]["accuracy"] > best["accuracy"]:
+        best = {"step": step, "accuracy": results["validation"]["accuracy"],
+                "test_accuracy": results["test"]["accuracy"], "test": results["test"]}
+        run.save("best", model, tokenizer, extra={**extra, "step": step, "validation":
+                                                   results["validation"], "test": results["test"]})
+    if run.rank == 0:
+        print(f"step {step}: validation {results['validation']['accuracy']:.4f}, test "
+              f"{results['test']['accuracy']:.4f} (best validation {best['accuracy']:.4f} at step "
+              f"{best['step']})", file=sys.stderr)
+    return best
+
+
+def parse_sizes(text: str | None) -> dict[str, int | str | None]:
+    """"paper", "all", or train,validation,test counts such as 4000,400,400."""
+    if text in (None, "paper"):
+        return {"train": "paper", "validation": "paper", "test": "paper"}
+    if text == "all":
+        return {"train": None, "validation": None, "test": None}
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise ValueError(f"--sizes wants 'paper', 'all' or three counts TRAIN,VAL,TEST; got {text}")
+    return dict(zip(("train", "validation", "test"), map(int, parts), strict=True))
+
+
+def seeds_summary(summaries: list[dict]) -> dict:
+    acc = np.array([s["test_accuracy"] for s in summaries], dtype=float)
+    return {"seeds": len(acc), "test_accuracy_mean": float(acc.mean()),
+            "test_accuracy_std": float(acc.std(ddof=1)) if len(acc) > 1 else 0.0,
+            "test_accuracies": acc.tolist()}

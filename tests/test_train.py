@@ -1,0 +1,177 @@
+"""Training: the loss falls, resume is exact, evaluation counts right, bad inputs stop early."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from core_model import make_config
+from core_model.checkpoint import CheckpointError, load_checkpoint
+from core_model.dataset import DataConfigError, MLUFIDataset, training_order
+from core_model.evaluate import accuracy_by_kind, confusion
+from core_model.samples import Sample
+from core_model.train import TrainConfig, learning_rate, train
+
+from .toydata import make_toy_dataset
+
+MICRO = dict(hidden_size=32, num_heads=2, intermediate_size=64, word_embedding_dim=16,
+             feature_dim=32, crop_size=16, cnn_channels=[8, 16], max_text_len=16,
+             max_positions=32)
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory):
+    return make_toy_dataset(tmp_path_factory.mktemp("toy"))
+
+
+def micro_config(**overrides):
+    return make_config("demo", **{**MICRO, **overrides})
+
+
+def recipe(**overrides) -> TrainConfig:
+    base = dict(steps=8, batch_size=8, lr=2e-3, eval_every=4, log_every=2, warmup=0.25,
+                precision="fp32", sizes={"train": None, "validation": None, "test": None})
+    return TrainConfig(**{**base, **overrides})
+
+
+def read_metrics(run):
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_short_training_lowers_the_loss(toy, tmp_path):
+    summary = train(toy, tmp_path / "run", micro_config(), recipe(steps=60, eval_every=30,
+                                                                  log_every=10), progress=False)
+    losses = [m["loss"] for m in read_metrics(tmp_path / "run") if "loss" in m and "split" not in m]
+    assert losses[-1] < 0.8 * losses[0], losses
+    assert summary["best_step"] in (30, 60)
+    assert (tmp_path / "run" / "best" / "model.safetensors").is_file()
+    assert 0.0 <= summary["test_accuracy"] <= 1.0
+
+
+def test_resume_continues_exactly(toy, tmp_path):
+    cfg = micro_config(dropout=0.1)
+    train(toy, tmp_path / "straight", cfg, recipe(), progress=False)
+    train(toy, tmp_path / "resumed", cfg, recipe(steps=4), progress=False)
+    train(toy, tmp_path / "resumed", cfg, recipe(steps=8), resume=True, progress=False)
+    strip = [{k: v for k, v in m.items() if k != "samples_per_s"} for m in
+             read_metrics(tmp_path / "straight")]
+    again = [{k: v for k, v in m.items() if k != "samples_per_s"} for m in
+             read_metrics(tmp_path / "resumed")]
+    assert strip == again
+    a, _, _ = load_checkpoint(tmp_path / "straight" / "latest")
+    b, _, _ = load_checkpoint(tmp_path / "resumed" / "latest")
+    for name, tensor in a.state_dict().items():
+        assert torch.equal(tensor, b.state_dict()[name]), name
+
+
+def test_an_existing_run_is_not_overwritten(toy, tmp_path):
+    train(toy, tmp_path / "run", micro_config(), recipe(steps=4), progress=False)
+    with pytest.raises(FileExistsError, match="--resume"):
+        train(toy, tmp_path / "run", micro_config(), recipe(steps=4), progress=False)
+    with pytest.raises(CheckpointError, match="another model config"):
+        train(toy, tmp_path / "run", micro_config(hidden_size=64), recipe(steps=8), resume=True,
+              progress=False)
+
+
+def test_data_that_does_not_fit_the_config_fails_before_training(toy, tmp_path):
+    with pytest.raises(DataConfigError, match="--features"):
+        train(toy, tmp_path / "run", make_config("tiny"), recipe(), progress=False)
+    assert not (tmp_path / "run" / "metrics.jsonl").exists()
+
+
+def test_a_corrupt_init_checkpoint_fails_before_training(toy, tmp_path):
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "config.json").write_text("{not json")
+    with pytest.raises(CheckpointError, match="not valid JSON"):
+        train(toy, tmp_path / "run", micro_config(), recipe(init=str(bad)), progress=False)
+    assert not (tmp_path / "run" / "metrics.jsonl").exists()
+
+
+def test_schedule_warms_up_then_decays_to_zero():
+    cfg = TrainConfig(steps=100, lr=1e-3, warmup=0.1)
+    assert learning_rate(0, cfg) == pytest.approx(1e-4)
+    assert learning_rate(9, cfg) == pytest.approx(1e-3)
+    assert learning_rate(55, cfg) == pytest.approx(0.5e-3)
+    assert learning_rate(99, cfg) < 2e-5
+
+
+def test_training_order_is_a_function_of_seed_and_epoch(toy, tokenizer):
+    ds = MLUFIDataset(toy, "train", micro_config(), tokenizer, size=None, progress=False)
+    a = training_order(ds, 8, epoch=0, seed=1)
+    assert a == training_order(ds, 8, epoch=0, seed=1)
+    assert a != training_order(ds, 8, epoch=1, seed=1)
+    flat = [i for b in a for i in b]
+    assert len(flat) == len(set(flat)) and all(len(b) == 8 for b in a)
+
+
+def test_confusion_matrix_on_known_predictions():
+    labels = np.array([1, 1, 1, 0, 0, 0, 0, 1])
+    preds = np.array([1, 0, 1, 0, 1, 0, 0, 0])
+    assert confusion(labels, preds) == {"accuracy": 5 / 8, "tp": 2, "tn": 3, "fp": 1, "fn": 2,
+                                        "n": 8}
+
+
+def test_accuracy_by_instruction_kind():
+    def sample(label, kinds, needs):
+        return Sample(id="x", image_file="a.png", object_index=0, instruction_index=0,
+                      instruction="i", cand_idx=0, cand_box=[0, 0, 1, 1], gt_box=[0, 0, 1, 1],
+                      iou=1.0, label=label, info={"kinds": kinds, "needs_context": needs})
+    samples = [sample(1, ["attribute"], False), sample(0, ["attribute", "destination"], False),
+               sample(1, ["attribute", "relation"], True), sample(0, ["location"], True)]
+    probs = np.array([0.9, 0.8, 0.2, 0.1])
+    by_kind = accuracy_by_kind(samples, probs)
+    assert by_kind["all"]["accuracy"] == 0.5
+    assert by_kind["attribute only"] == {"accuracy": 0.5, "tp": 1, "tn": 0, "fp": 1, "fn": 0,
+                                         "n": 2}
+    assert by_kind["relation"]["fn"] == 1 and by_kind["location"]["tn"] == 1
+    assert by_kind["needs context"]["n"] == 2
+
+
+def test_tdu_eval_prints_the_report_and_writes_predictions(toy, tmp_path):
+    train(toy, tmp_path / "run", micro_config(), recipe(steps=4), progress=False)
+    out = subprocess.run([sys.executable, "-m", "core_model.cli", "eval", "--checkpoint",
+                          str(tmp_path / "run" / "best"), "--data", str(toy), "--split", "test",
+                          "--size", "all", "--json"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)
+    lines = [json.loads(x) for x in open(report["predictions"])]
+    m = report["metrics"]
+    assert len(lines) == m["n"] and m["tp"] + m["tn"] + m["fp"] + m["fn"] == m["n"]
+    first = lines[0]
+    assert {"id", "instruction", "cand_box", "target_box", "label", "p", "pred"} <= set(first)
+    assert sum(x["pred"] == x["label"] for x in lines) / len(lines) == pytest.approx(m["accuracy"])
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["test_accuracy"] == pytest.approx(m["accuracy"])
+
+
+def test_ddp_two_processes_train_one_model(toy, tmp_path):
+    """torchrun with 2 CPU processes (gloo): both ranks hold identical weights, and the loss
+    matches a single process on the same global batch."""
+    config = tmp_path / "micro.json"
+    config.write_text(json.dumps({"preset": "demo", "model": MICRO}))
+    common = ["train", "--data", str(toy), "--config", str(config), "--steps", "3",
+              "--batch-size", "8", "--precision", "fp32", "--sizes", "all", "--eval-every", "3",
+              "--log-every", "1", "--dropout", "0", "--lr", "1e-3", "--no-progress"]
+    ddp = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone",
+                          "--nproc_per_node=2", "-m", "core_model.cli", *common, "--out",
+                          str(tmp_path / "ddp")], capture_output=True, text=True, timeout=600)
+    assert ddp.returncode == 0, ddp.stderr[-3000:]
+    single = subprocess.run([sys.executable, "-m", "core_model.cli", *common, "--out",
+                             str(tmp_path / "single")], capture_output=True, text=True,
+                            timeout=600)
+    assert single.returncode == 0, single.stderr[-3000:]
+    summary = json.loads((tmp_path / "ddp" / "summary.json").read_text())
+    assert summary["world_size"] == 2 and summary["ranks_max_weight_difference"] == 0.0
+    steps = lambda run: [m for m in read_metrics(run) if "split" not in m]  # noqa: E731
+    a, b = steps(tmp_path / "ddp"), steps(tmp_path / "single")
+    assert [m["step"] for m in a] == [m["step"] for m in b] == [1, 2, 3]
+    for x, y in zip(a, b, strict=True):
+        assert x["loss"] == pytest.approx(y["loss"], abs=1e-4)
+    m1, _, _ = load_checkpoint(tmp_path / "ddp" / "latest")
+    m2, _, _ = load_checkpoint(tmp_path / "single" / "latest")
+    for name, tensor in m1.state_dict().items():
+        torch.testing.assert_close(tensor, m2.state_dict()[name], atol=1e-4, rtol=1e-3)
