@@ -1,0 +1,46 @@
+"""`tdu data check DIR`: what the loader sees in a dataset folder, and every problem in it."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .pfnpic import SPLITS, DatasetError, Problem, load_split
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="data_command", metavar="ACTION", required=True)
+    check = sub.add_parser("check", help="count images, objects and instructions per split and "
+                           "list every problem; exit code 1 if there is any")
+    check.add_argument("root", help="folder with en.train.jsonl, en.validation.jsonl, image_file/")
+    check.add_argument("--val-images", type=int, default=20,
+                       help="images of en.train.jsonl held out for validation when the folder "
+                       "has no en.test.jsonl (default: 20)")
+    check.add_argument("--seed", type=int, default=0, help="seed of that hold-out (default: 0)")
+    check.add_argument("--decode", action="store_true",
+                       help="decode every image, not only its header (slower)")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        splits = [load_split(args.root, s, val_images=args.val_images, seed=args.seed,
+                             decode=args.decode) for s in SPLITS]
+    except DatasetError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    problems: list[Problem] = []
+    owner: dict[str, str] = {}
+    for split in splits:
+        print(f"{split.name:10s} {len(split.records):6d} images {split.num_objects:7d} objects "
+              f"{split.num_instructions:7d} instructions  from {split.source}")
+        problems += split.problems
+        for r in split.records:
+            if r.image_file in owner:
+                file, line = r.source.rsplit(":", 1)
+                problems.append(Problem(file, int(line), f"image {r.image_file} is also in the "
+                                        f"{owner[r.image_file]} split", image_file=r.image_file))
+            owner.setdefault(r.image_file, split.name)
+    for p in problems:
+        print(p)
+    print(f"{len(problems)} problems" if problems else "no problems")
+    return 1 if problems else 0
