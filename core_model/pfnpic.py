@@ -22,7 +22,7 @@ SPLITS = ("train", "validation", "test")
 DEST_BOXES = ("tl", "tr", "bl", "br")
 IMAGE_DIR = "image_file"
 BOX_TOLERANCE = 2.0     # px a box may leave the image (annotation rounding); it is then clipped
-HEADER_BYTES = 65536    # enough for a PNG header and the SOF marker of ordinary JPEGs
+HEADER_BYTES = 65536    # holds a PNG header and, in most JPEGs, the size marker
 
 
 class DatasetError(ValueError):
@@ -217,6 +217,9 @@ def _image_size(path: Path, decode: bool) -> tuple[int, int]:
         return image.shape[1], image.shape[0]
     with open(path, "rb") as f:
         size = image_size_from_header(f.read(HEADER_BYTES))
+        if size is None:            # a JPEG whose metadata pushes the size marker further
+            f.seek(0)
+            size = image_size_from_header(f.read())
     if size is None or min(size) <= 0:
         raise SceneError("not a readable PNG or JPEG (bad header)")
     return size

@@ -6,6 +6,7 @@ import json
 import shutil
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -208,3 +209,15 @@ def test_data_check_command(mini: Path, capsys):
     out = capsys.readouterr().out
     assert "en.validation.jsonl line 1, object 2: bbox has no area" in out
     assert tdu_main(["data", "check", str(mini / "nowhere")]) == 2
+
+
+def test_jpeg_size_is_found_past_large_metadata(mini: Path):
+    _, jpg = cv2.imencode(".jpg", np.zeros((160, 200, 3), np.uint8))
+    comment = b"\xff\xfe" + (60002).to_bytes(2, "big") + b"x" * 60000
+    data = jpg.tobytes()
+    (mini / "image_file" / "7.jpg").write_bytes(data[:2] + comment * 2 + data[2:])
+    rows = lines(mini / "en.validation.jsonl")
+    rows[0]["image_file"] = "7.jpg"
+    write_lines(mini / "en.validation.jsonl", rows)
+    test = load_split(mini, "test")
+    assert not test.problems and (test.records[0].width, test.records[0].height) == (200, 160)
