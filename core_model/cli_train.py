@@ -57,6 +57,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--features", default=None, help="folder of per-image .npz region features")
     p.add_argument("--init", default=None, help="pretraining run or checkpoint to start from")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
+    p.add_argument("--stop-at", type=int, default=None,
+                   help="leave after this step, resumable with --resume")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -74,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
                       features_dir=args.features, init=args.init)
     if args.seeds == 1:
         summary = train(args.data, args.out, model_config, cfg, resume=args.resume,
-                        progress=not args.no_progress)
+                        progress=not args.no_progress, stop_at=args.stop_at)
         print(json.dumps(summary, indent=2))
         return 0
     summaries = []

@@ -47,19 +47,21 @@ def dataset_domain(root: str | Path) -> str:
     return "tabletop"
 
 
-def detect_regions(record: ImageRecord, seed: int = 0,
-                   features_dir: Path | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The regions the model sees for an annotated image: the precomputed detector output when a
-    feature folder is given, else the simulated detector run on the ground-truth boxes."""
+def detect_regions(record: ImageRecord, seed: int = 0, features_dir: Path | None = None,
+                   feature_dim: int | None = None) -> tuple[np.ndarray, np.ndarray,
+                                                        np.ndarray | None]:
+    """(boxes, confidences, features or None): the precomputed detector output when a feature
+    folder is given, else the simulated detector run on the ground-truth boxes."""
     if features_dir is not None:
-        from .npz_features import read_region_features
-        regions = read_region_features(features_dir / (Path(record.image_file).stem + ".npz"),
-                                       width=record.width, height=record.height)
-        return regions.boxes, regions.conf
+        from .npz_features import feature_path, read_region_features
+        regions = read_region_features(feature_path(features_dir, record.image_file),
+                                       width=record.width, height=record.height,
+                                       expected_dim=feature_dim)
+        return regions.boxes, regions.conf, regions.features
     from .proposals import simulate_detections
     det = simulate_detections(record.gt_boxes, record.width, record.height,
                               seed=stable_seed(seed, "detector", record.image_file))
-    return det.boxes, det.scores
+    return det.boxes, det.scores, None
 
 
 class MLUFIDataset(torch.utils.data.Dataset):
@@ -91,7 +93,7 @@ class MLUFIDataset(torch.utils.data.Dataset):
             size = PAPER_SPLIT_SIZES[self.domain][split] if size == "paper" else int(size)
 
         self.records = {r.image_file: r for r in loaded.records}
-        detections = {name: detect_regions(r, seed, self.features_dir)
+        detections = {name: detect_regions(r, seed, self.features_dir, config.feature_dim)
                       for name, r in self.records.items()}
         samples: list[Sample] = []
         for name, record in self.records.items():
@@ -105,25 +107,18 @@ class MLUFIDataset(torch.utils.data.Dataset):
         self.regions: dict[str, ImageRegions] = {}
         for name in tqdm(used, desc=f"regions {split}", disable=not progress, leave=False):
             record = self.records[name]
-            boxes, conf = detections[name]
+            boxes, conf, features = detections[name]
+            inputs = (features if features is not None else
+                      crop_regions(load_image(record.image_path), boxes, config.crop_size))
             self.regions[name] = ImageRegions(
                 boxes=boxes, conf=conf, loc=location_features(boxes, record.width, record.height),
-                inputs=self._region_inputs(record, boxes))
+                inputs=inputs)
         cache: dict[str, list[int]] = {}
         for s in self.samples:
             if s.instruction not in cache:
                 cache[s.instruction] = tokenizer.encode(s.instruction, config.max_text_len).ids
         self.token_ids = [cache[s.instruction] for s in self.samples]
         self.pad_id = tokenizer.pad_id
-
-    def _region_inputs(self, record: ImageRecord, boxes: np.ndarray) -> np.ndarray:
-        if self.config.region_features == "cnn":
-            return crop_regions(load_image(record.image_path), boxes, self.config.crop_size)
-        from .npz_features import read_region_features
-        feats = read_region_features(self.features_dir / (Path(record.image_file).stem + ".npz"),
-                                     width=record.width, height=record.height,
-                                     expected_dim=self.config.feature_dim)
-        return feats.features
 
     def __len__(self) -> int:
         return len(self.samples)

@@ -22,7 +22,7 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from .config import ModelConfig, make_config
+from .config import ModelConfig
 from .dataset import MLUFIDataset, training_order
 from .evaluate import confusion, predict
 from .model import TargetDependentUniter
@@ -115,14 +115,32 @@ def initial_model(model_config: ModelConfig, cfg: TrainConfig,
     torch.manual_seed(cfg.seed)
     model = TargetDependentUniter(model_config)
     if cfg.init:
-        from .pretrain import load_backbone
-        load_backbone(model, cfg.init, tokenizer)
+        init_from(model, cfg.init, tokenizer)
     return model
 
 
+def init_from(model: TargetDependentUniter, path: str | Path,
+              tokenizer: InstructionTokenizer) -> None:
+    """Start from a checkpoint, or from a pretraining run's backbone/ checkpoint (its ITM head
+    initialises the classifier: same shape, same meaning). The configs must agree."""
+    path = Path(path)
+    folder = path / "backbone" if (path / "backbone" / "config.json").is_file() else path
+    source, source_tokenizer, _ = load_checkpoint(folder)
+    differ = {k: (v, model.config.to_dict()[k]) for k, v in source.config.to_dict().items()
+              if k not in ("dropout", "attention_dropout") and model.config.to_dict()[k] != v}
+    if differ:
+        raise CheckpointError(f"--init {folder} does not fit the model being trained: " + ", ".join(
+            f"{k} is {a} there, {b} here" for k, (a, b) in differ.items()))
+    if source_tokenizer.fingerprint() != tokenizer.fingerprint():
+        raise CheckpointError(f"--init {folder} was trained with another vocabulary")
+    model.load_state_dict(source.state_dict())
+
+
 def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: TrainConfig, *,
-          resume: bool = False, progress: bool = True) -> dict:
-    """Train, evaluating every cfg.eval_every steps; returns the summary written to summary.json."""
+          resume: bool = False, progress: bool = True, stop_at: int | None = None) -> dict:
+    """Train, evaluating every cfg.eval_every steps; returns the summary written to summary.json.
+
+    stop_at: leave after that step with the run resumable (split a long run into sessions)."""
     rank, world = distributed()
     out = Path(out)
     latest = out / "latest"
@@ -157,10 +175,12 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
 
     optimizer = make_optimizer(model, cfg)
     step, best = 0, {"accuracy": -1.0}
+    window: list[tuple[float, float, int]] = []  # (loss, accuracy, samples) since the last log
     if state is not None:
         optimizer.load_state_dict(state["optimizer"])
         step, best = state["step"], state["best"]
         torch.set_rng_state(state["torch_rng"])
+        window = state["log_window"]
     ddp = (torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model)
     run = Run(out, rank)
     if rank == 0 and not resume:
@@ -172,11 +192,11 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
     autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
     bar = tqdm(total=cfg.steps, initial=step, disable=not progress or rank != 0,
                desc="train", dynamic_ncols=True)
-    window: list[tuple[float, float, int]] = []
     tick = time.perf_counter()
     extra = {"train_config": asdict(cfg), "data": str(data)}
     order_epoch, order = -1, []
-    while step < cfg.steps:
+    last = min(cfg.steps, stop_at or cfg.steps)
+    while step < last:
         epoch, position = divmod(step, batches_per_epoch)
         if epoch != order_epoch:
             order = training_order(train_set, cfg.batch_size, epoch, cfg.seed, cfg.per_image)
@@ -212,11 +232,13 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
             run.log({"step": step, "loss": loss, "accuracy": acc, "lr": learning_rate(step - 1, cfg),
                      "grad_norm": float(grad_norm), "samples_per_s": rate})
             window, tick = [], now
-        if step % cfg.eval_every == 0 or step == cfg.steps:
-            if rank == 0:
+        evaluate_now = step % cfg.eval_every == 0 or step == cfg.steps
+        if evaluate_now or step == last:
+            if evaluate_now and rank == 0:
                 best = evaluate_and_save(model, tokenizer, datasets, run, step, best, extra)
             state = {"optimizer": optimizer.state_dict(), "step": step, "best": best,
-                     "torch_rng": torch.get_rng_state(), "train_config": asdict(cfg)}
+                     "torch_rng": torch.get_rng_state(), "train_config": asdict(cfg),
+                     "log_window": window}
             run.save("latest", model, tokenizer, extra={**extra, "step": step}, state=state)
             if world > 1:
                 dist.barrier()

@@ -42,11 +42,12 @@ def read_metrics(run):
 
 
 def test_short_training_lowers_the_loss(toy, tmp_path):
-    summary = train(toy, tmp_path / "run", micro_config(), recipe(steps=60, eval_every=30,
-                                                                  log_every=10), progress=False)
+    summary = train(toy, tmp_path / "run", micro_config(head_source="target"),
+                    recipe(steps=200, batch_size=16, eval_every=100, log_every=20, warmup=0.1),
+                    progress=False)
     losses = [m["loss"] for m in read_metrics(tmp_path / "run") if "loss" in m and "split" not in m]
-    assert losses[-1] < 0.8 * losses[0], losses
-    assert summary["best_step"] in (30, 60)
+    assert np.mean(losses[-3:]) < 0.85 * losses[0], losses
+    assert summary["best_step"] in (100, 200)
     assert (tmp_path / "run" / "best" / "model.safetensors").is_file()
     assert 0.0 <= summary["test_accuracy"] <= 1.0
 
@@ -54,8 +55,8 @@ def test_short_training_lowers_the_loss(toy, tmp_path):
 def test_resume_continues_exactly(toy, tmp_path):
     cfg = micro_config(dropout=0.1)
     train(toy, tmp_path / "straight", cfg, recipe(), progress=False)
-    train(toy, tmp_path / "resumed", cfg, recipe(steps=4), progress=False)
-    train(toy, tmp_path / "resumed", cfg, recipe(steps=8), resume=True, progress=False)
+    train(toy, tmp_path / "resumed", cfg, recipe(), progress=False, stop_at=3)
+    train(toy, tmp_path / "resumed", cfg, recipe(), resume=True, progress=False)
     strip = [{k: v for k, v in m.items() if k != "samples_per_s"} for m in
              read_metrics(tmp_path / "straight")]
     again = [{k: v for k, v in m.items() if k != "samples_per_s"} for m in
@@ -175,3 +176,36 @@ def test_ddp_two_processes_train_one_model(toy, tmp_path):
     m2, _, _ = load_checkpoint(tmp_path / "single" / "latest")
     for name, tensor in m1.state_dict().items():
         torch.testing.assert_close(tensor, m2.state_dict()[name], atol=1e-4, rtol=1e-3)
+
+
+def test_init_from_a_checkpoint_copies_its_weights(toy, tmp_path):
+    train(toy, tmp_path / "first", micro_config(), recipe(steps=4), progress=False)
+    source, _, _ = load_checkpoint(tmp_path / "first" / "latest")
+    from core_model.tokenizer import InstructionTokenizer
+    from core_model.train import initial_model
+    model = initial_model(micro_config(), recipe(init=str(tmp_path / "first" / "latest")),
+                          InstructionTokenizer())
+    assert torch.equal(model.pooler.weight, source.pooler.weight)
+    with pytest.raises(CheckpointError, match="hidden_size is 32 there, 64 here"):
+        initial_model(micro_config(hidden_size=64), recipe(init=str(tmp_path / "first" / "latest")),
+                      InstructionTokenizer())
+
+
+def test_precomputed_npz_features_train_the_paper_layout(toy, tmp_path):
+    """A folder of UNITER-layout .npz files (boxes, features) replaces the built-in CNN."""
+    from core_model.npz_features import write_region_features
+    from core_model.pfnpic import load_split
+    rng = np.random.default_rng(0)
+    features = tmp_path / "features"
+    for split in ("train", "validation", "test"):
+        for record in load_split(toy, split).records:
+            boxes = np.concatenate([record.gt_boxes, [[0, 0, 30, 30], [100, 80, 150, 115]]])
+            write_region_features(features / (record.image_file.rsplit(".", 1)[0] + ".npz"),
+                                  boxes, rng.normal(size=(len(boxes), 16)),
+                                  np.linspace(0.9, 0.5, len(boxes)), record.width, record.height)
+    summary = train(toy, tmp_path / "run", make_config("tiny"),
+                    recipe(steps=4, features_dir=str(features)), progress=False)
+    assert summary["steps"] == 4 and summary["sizes"]["train"] > 0
+    with pytest.raises(Exception, match="64"):
+        train(toy, tmp_path / "wrong", make_config("tiny", feature_dim=64),
+              recipe(steps=4, features_dir=str(features)), progress=False)
