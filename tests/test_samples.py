@@ -1,0 +1,84 @@
+"""MLU-FI samples: IoU labelling, class balance, split sizes, splits by image."""
+
+import numpy as np
+import pytest
+
+from core_model import make_config
+from core_model.dataset import MLUFIDataset
+from core_model.pfnpic import ImageRecord, ObjectRecord
+from core_model.samples import image_samples, label_regions, subsample_pairs
+
+from .toydata import make_toy_dataset
+
+
+def record(boxes, instructions=("grab it",)):
+    objects = [ObjectRecord(box_xyxy=np.array(b, np.float32), dest_box="tl",
+                            instructions=list(instructions), index=i) for i, b in enumerate(boxes)]
+    return ImageRecord(image_path=None, image_file="7.png", width=200, height=200,
+                       objects=objects, source="test")
+
+
+def test_iou_rule_positive_above_0_7_negative_below_0_3_middle_dropped():
+    gt = np.array([0, 0, 100, 100], np.float32)
+    regions = np.array([[0, 0, 100, 90],     # IoU 0.90 -> positive
+                        [0, 0, 100, 80],     # 0.80: also > 0.7 but not the best
+                        [0, 0, 100, 50],     # 0.50 -> dropped
+                        [0, 0, 100, 20],     # 0.20 -> negative
+                        [150, 150, 190, 190]], np.float32)  # 0 -> negative
+    positive, negatives, ious = label_regions(regions, gt)
+    assert positive == 0
+    assert negatives.tolist() == [3, 4]
+    np.testing.assert_allclose(ious[:4], [0.9, 0.8, 0.5, 0.2], atol=1e-6)
+    assert label_regions(regions[2:], gt)[0] is None
+
+
+def test_each_instruction_gives_one_positive_and_one_negative():
+    rec = record([[0, 0, 50, 50], [100, 100, 160, 160]], instructions=("a", "b", "c"))
+    regions = np.array([[1, 1, 50, 50], [100, 100, 158, 160], [60, 0, 90, 40]], np.float32)
+    samples = image_samples(rec, regions, seed=0)
+    assert len(samples) == 2 * 2 * 3
+    assert sum(s.label for s in samples) == len(samples) // 2
+    for s in samples:
+        assert (s.iou > 0.7) if s.label else (s.iou < 0.3)
+    assert len({s.id for s in samples}) == len(samples)
+    assert image_samples(rec, regions, seed=0) == samples
+    # an object without a box above 0.7 gives nothing
+    assert all(s.object_index == 0 for s in image_samples(rec, regions[[0, 2]], seed=0))
+
+
+def test_subsampling_keeps_whole_pairs_and_warns_when_short():
+    rec = record([[0, 0, 50, 50], [100, 100, 160, 160]], instructions=("a", "b", "c"))
+    regions = np.array([[1, 1, 50, 50], [100, 100, 158, 160], [60, 0, 90, 40]], np.float32)
+    samples = image_samples(rec, regions)
+    kept = subsample_pairs(samples, 6, seed=1, split="train")
+    assert len(kept) == 6 and sum(s.label for s in kept) == 3
+    with pytest.warns(UserWarning, match="only 12 available"):
+        assert len(subsample_pairs(samples, 100, split="train")) == 12
+
+
+def test_splits_share_no_image_and_are_balanced(tmp_path, tokenizer):
+    root = make_toy_dataset(tmp_path / "toy", images=(6, 3, 3))
+    cfg = make_config("demo", hidden_size=32, num_heads=2, intermediate_size=32,
+                      feature_dim=16, crop_size=16, cnn_channels=[8])
+    splits = {s: MLUFIDataset(root, s, cfg, tokenizer, size=None, progress=False)
+              for s in ("train", "validation", "test")}
+    images = {s: {x.image_file for x in d.samples} for s, d in splits.items()}
+    assert not images["train"] & images["validation"]
+    assert not images["train"] & images["test"] and not images["validation"] & images["test"]
+    for d in splits.values():
+        assert 2 * sum(s.label for s in d.samples) == len(d)
+    batch = splits["train"].collate(list(range(10)))
+    assert batch.regions.dtype.is_floating_point is False and batch.regions.shape[1:] == (3, 16, 16)
+    assert batch.labels.tolist() == [s.label for s in splits["train"].samples[:10]]
+    # the target region of each sequence is one of its context regions
+    for b in range(10):
+        assert batch.target_index[b] in batch.context_index[b][batch.context_mask[b]]
+
+
+def test_split_sizes_default_to_the_papers(tmp_path, tokenizer):
+    root = make_toy_dataset(tmp_path / "toy", images=(3, 1, 1))
+    cfg = make_config("demo", hidden_size=32, num_heads=2, intermediate_size=32,
+                      feature_dim=16, crop_size=16, cnn_channels=[8])
+    with pytest.warns(UserWarning, match="train: 63330 samples asked for"):
+        MLUFIDataset(root, "train", cfg, tokenizer, progress=False)
+    assert len(MLUFIDataset(root, "train", cfg, tokenizer, size=8, progress=False)) == 8
