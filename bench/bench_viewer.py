@@ -1,0 +1,123 @@
+"""How long the viewer takes from a new instruction to updated boxes, on the server.
+
+Times InteractivePage.set_instruction (what the debounce timer calls): scoring with attention,
+drawing the canvas, JPEG-encoding it and queueing every GUI update (table, word pieces,
+attention panel with its heatmap). No browser is connected, so it is the server's share only.
+
+    python bench/bench_viewer.py [--repeats 40] [--regions 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import threading
+import time
+
+import numpy as np
+import torch
+import viser
+
+from core_model import InstructionTokenizer, Scene, Scorer, TargetDependentUniter, make_config
+from core_model.scene import load_image
+from viewer.app import InteractivePage, StartScene
+from viewer.regions import EXAMPLE_IMAGE, propose_regions
+
+WORDS = ["grab", "pick up", "move", "bring me", "take"]
+OBJECTS = ["the red bottle", "the blue can", "the white box", "the small yellow cup",
+           "the tissue box", "the black jar", "the green bag", "the coke can"]
+PLACES = ["in the upper left box", "on the right", "next to the can", "in the lower right box",
+          "near the bottle"]
+
+
+def instructions(n: int, seed: int = 0) -> list[str]:
+    rng = np.random.default_rng(seed)
+    return [f"{rng.choice(WORDS)} {rng.choice(OBJECTS)} {rng.choice(PLACES)}" for _ in range(n)]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def time_page(server: viser.ViserServer, scorer: Scorer, scene: Scene, texts: list[str]
+              ) -> tuple[np.ndarray, list[np.ndarray]]:
+    page = InteractivePage(server.gui, server.scene, scorer, StartScene(scene, "bench", texts),
+                           scoring_lock=threading.Lock())
+    for text in texts[:3]:                      # warm-up
+        page.set_instruction(text)
+    times, probs = [], []
+    for text in texts:
+        t0 = time.perf_counter()
+        page.set_instruction(text)
+        times.append(1000 * (time.perf_counter() - t0))
+        probs.append(page.session.result.probs.copy())
+    return np.array(times), probs
+
+
+def score_only(scorer: Scorer, scene: Scene, texts: list[str]) -> np.ndarray:
+    prepared = scorer.prepare(scene)
+    scorer.score(prepared, texts[0], attention=True)
+    out = []
+    for text in texts:
+        t0 = time.perf_counter()
+        scorer.score(prepared, text, attention=True)
+        out.append(1000 * (time.perf_counter() - t0))
+    return np.array(out)
+
+
+def report(name: str, times: np.ndarray, score: np.ndarray) -> None:
+    print(f"| {name} | {np.percentile(times, 50):.1f} | {np.percentile(times, 95):.1f} | "
+          f"{np.percentile(score, 50):.1f} |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=40)
+    ap.add_argument("--regions", type=int, default=20)
+    args = ap.parse_args()
+    texts = instructions(args.repeats)
+    tokenizer = InstructionTokenizer()
+    image = load_image(EXAMPLE_IMAGE)
+    boxes = propose_regions(image)
+    assert len(boxes) >= args.regions, f"only {len(boxes)} proposals"
+    boxes = boxes[:args.regions]
+    rng = np.random.default_rng(0)
+    features = rng.normal(size=(args.regions, 2048)).astype(np.float32)
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, image "
+          f"{image.shape[1]}x{image.shape[0]}, {args.regions} regions, {args.repeats} "
+          f"instructions\n")
+    print("| model | instruction -> updated page, p50 ms | p95 ms | of which scoring, p50 ms |")
+    print("|---|---|---|---|")
+    try:
+        torch.manual_seed(0)
+        demo = Scorer(TargetDependentUniter(make_config("demo")), tokenizer)
+        scene = Scene(boxes=boxes, image=image)
+        times, _ = time_page(server, demo, scene, texts)
+        report("demo (256/4/2, CNN crops), fp32", times, score_only(demo, scene, texts))
+
+        torch.manual_seed(0)
+        paper_model = TargetDependentUniter(make_config("paper"))
+        scene = Scene(boxes=boxes, image=image, features=features)
+        results = {}
+        for dtype in (torch.float32, torch.bfloat16):
+            model = paper_model if dtype == torch.float32 else \
+                TargetDependentUniter(make_config("paper"))
+            if dtype != torch.float32:
+                model.load_state_dict(paper_model.state_dict())
+            scorer = Scorer(model, tokenizer, dtype=dtype)
+            times, probs = time_page(server, scorer, scene, texts)
+            results[dtype] = np.stack(probs)
+            report(f"paper (768/12/2, 2048-d features), {str(dtype).split('.')[1]}", times,
+                   score_only(scorer, scene, texts))
+        diff = np.abs(results[torch.float32] - results[torch.bfloat16]).max()
+        print(f"\nmax |p(bf16) - p(fp32)| over {args.repeats} instructions x {args.regions} "
+              f"regions (random weights): {diff:.4f}")
+    finally:
+        server.stop()
+
+
+if __name__ == "__main__":
+    main()

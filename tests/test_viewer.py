@@ -1,0 +1,351 @@
+"""tdu-viewer without a browser: drawing, regions files, per-tab state, the page's handlers."""
+
+import json
+import re
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from core_model import InstructionTokenizer, Scene, Scorer, TargetDependentUniter, make_config
+from core_model.attention import select, target_to_words, word_to_regions
+from core_model.checkpoint import save_checkpoint
+from core_model.scene import SceneError, load_image
+from core_model.tokenizer import EmptyInstructionError
+from viewer import render
+from viewer.app import InteractivePage, PortTaken, StartScene, ViewerApp
+from viewer.regions import load_regions, propose_regions, scene_from_files
+from viewer.state import Session, ViewOptions, attention_views, candidate_at
+
+PHOTO = Path("/work/shared/data/pfn-pic/example-annotation.png")
+PHOTO_BOXES = Path(__file__).parent / "fixtures" / "real_photo_boxes.json"
+needs_photo = pytest.mark.skipif(not PHOTO.is_file(), reason="shared PFN-PIC photo not present")
+
+
+def spread_demo_model(seed: int = 0) -> TargetDependentUniter:
+    """The demo architecture with random weights scaled so probabilities and attention differ
+    visibly between regions, heads and instructions (plain init gives p = 0.505 everywhere)."""
+    torch.manual_seed(seed)
+    model = TargetDependentUniter(make_config("demo"))
+    with torch.no_grad():
+        for name, p in model.named_parameters():
+            if name.startswith("layers.") and p.ndim == 2:
+                p.mul_(2)
+            if name == "classifier.weight":
+                p.mul_(200)
+        model.classifier.bias[1] += 3.0
+    return model.eval()
+
+
+@pytest.fixture(scope="session")
+def checkpoint(tmp_path_factory) -> Path:
+    return save_checkpoint(tmp_path_factory.mktemp("ckpt"), spread_demo_model(),
+                           InstructionTokenizer())
+
+
+@pytest.fixture(scope="session")
+def scorer(checkpoint) -> Scorer:
+    return Scorer.from_checkpoint(checkpoint)
+
+
+def photo_scene() -> Scene:
+    boxes = list(json.loads(PHOTO_BOXES.read_text())["boxes"].values())
+    return Scene(boxes=boxes, image=load_image(PHOTO))
+
+
+def small_scene(seed: int = 0) -> Scene:
+    rng = np.random.default_rng(seed)
+    image = rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    return Scene(boxes=[[10, 10, 100, 100], [40, 40, 80, 80], [150, 20, 310, 230],
+                        [120, 120, 200, 200]], image=image)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# --- render ---------------------------------------------------------------------------------
+
+def test_colours_follow_opencv_viridis():
+    ref = cv2.applyColorMap(np.array([[0], [128], [255]], np.uint8), cv2.COLORMAP_VIRIDIS)
+    assert np.array_equal(render.colours([0.0, 128 / 255, 1.0]), ref[:, 0, ::-1])
+    assert np.array_equal(render.colours([-1.0, 2.0]), render.colours([0.0, 1.0]))
+
+
+def test_boxes_are_outlined_in_their_probability_colour_and_dimmed_or_hidden_below_threshold():
+    img = np.zeros((200, 200, 3), np.uint8)
+    boxes = np.array([[20, 20, 80, 80], [120, 120, 180, 180]], np.float32)
+    probs = np.array([0.9, 0.2])
+    out = render.draw_boxes(img, boxes, probs, threshold=0.5, best=0)
+    assert np.array_equal(out[50, 20], render.colours([0.9])[0])          # left edge of box 0
+    dim = out[150, 120]
+    assert dim.any() and not np.array_equal(dim, render.colours([0.2])[0])  # dimmed, not hidden
+    hidden = render.draw_boxes(img, boxes, probs, threshold=0.5, hide_below=True, best=0)
+    assert not hidden[150, 120].any()
+    assert not render.draw_boxes(img, boxes, None)[150, 150].any()       # inside stays clean
+
+
+def test_display_scales_big_images_and_maps_clicks_back():
+    d = render.Display.fit(4000, 3000)
+    assert max(d.width, d.height) == render.DISPLAY_MAX_SIDE
+    assert d.to_image(d.width / 2, d.height / 2) == pytest.approx((2000, 1500), abs=3)
+    assert d.to_image(d.width + 5, 10) is None          # on the legend
+    assert render.Display.fit(300, 200).scale == 1.0
+
+
+def test_tint_darkens_unattended_pixels_and_keeps_attended_ones_bright():
+    img = np.full((100, 100, 3), 200, np.uint8)
+    out = render.tint_regions(img, np.array([[0, 0, 50, 50], [50, 50, 100, 100]]),
+                              np.array([1.0, 0.0]))
+    assert out[25, 25].mean() > 2 * out[75, 75].mean()
+
+
+def test_heatmap_has_room_for_labels_and_marks_the_max_brightest():
+    m = np.zeros((5, 5))
+    m[1, 3] = 1.0
+    img = render.heatmap(m, [f"r{i}" for i in range(5)], [f"c{i}" for i in range(5)])
+    cell = 18
+    assert img.shape[0] > 5 * cell and img.shape[1] > 5 * cell
+    assert img.shape[0] - 4 - 5 * cell > 10      # a label band above the grid
+    top, left = img.shape[0] - 4 - 5 * cell, img.shape[1] - 4 - 5 * cell
+    hot = img[top + cell + cell // 2, left + 3 * cell + cell // 2]
+    cold = img[top + cell // 2, left + cell // 2]
+    assert hot.astype(int).sum() > cold.astype(int).sum() + 300
+
+
+def test_labels_with_non_ascii_text_still_render():
+    img = render.heatmap(np.eye(2), ["[CLS]", "赤"], ["a", "🤖"])
+    assert img.ndim == 3 and render.ascii_text("赤い") == "??"
+
+
+# --- regions and scenes ---------------------------------------------------------------------
+
+def test_candidate_at_prefers_the_smallest_box_and_misses_cleanly():
+    boxes = np.array([[0, 0, 100, 100], [20, 20, 40, 40]])
+    assert candidate_at(boxes, 30, 30) == 1
+    assert candidate_at(boxes, 70, 70) == 0
+    assert candidate_at(boxes, 150, 10) is None
+
+
+def test_regions_file_round_trip_with_features_and_instructions(tmp_path):
+    np.savez(tmp_path / "f.npz", features=np.ones((2, 8), np.float16))
+    path = tmp_path / "r.json"
+    path.write_text(json.dumps({"boxes": [[0, 0, 10, 10], [5, 5, 10, 20]], "box_format": "xywh",
+                                "features": "f.npz", "instructions": ["grab it"]}))
+    r = load_regions(path)
+    assert r.boxes.tolist() == [[0, 0, 10, 10], [5, 5, 15, 25]]
+    assert r.features.shape == (2, 8) and r.features.dtype == np.float32
+    assert r.instructions == ["grab it"]
+
+
+@pytest.mark.parametrize("content, message", [
+    ("{not json", "not readable JSON"),
+    ('[[0, 0, 1, 1]]', "'boxes' list"),
+    ('{"boxes": [[0, 0, 1]]}', "shape [N, 4]"),
+    ('{"boxes": [[5, 5, 1, 1]]}', "no area"),
+    ('{"boxes": [[0, 0, 1, 1]], "box_format": "cxcywh"}', "box_format"),
+    ('{"boxes": [[0, 0, 1, 1]], "features": "missing.npz"}', "cannot be read"),
+    ('{"boxes": [[0, 0, 1, 1]], "instructions": "grab"}', "list of strings"),
+])
+def test_bad_regions_files_are_refused_with_the_reason(tmp_path, content, message):
+    path = tmp_path / "r.json"
+    path.write_text(content)
+    with pytest.raises(SceneError, match=re.escape(message)):
+        load_regions(path)
+
+
+def test_features_of_the_wrong_count_are_refused(tmp_path):
+    np.savez(tmp_path / "f.npz", features=np.ones((3, 8)))
+    (tmp_path / "r.json").write_text('{"boxes": [[0, 0, 1, 1]], "features": "f.npz"}')
+    with pytest.raises(SceneError, match=r"need \[1, D\]"):
+        load_regions(tmp_path / "r.json")
+
+
+def test_boxes_outside_the_image_name_both_files(tmp_path):
+    cv2.imwrite(str(tmp_path / "a.png"), np.zeros((50, 60, 3), np.uint8))
+    (tmp_path / "r.json").write_text('{"boxes": [[0, 0, 500, 40]]}')
+    with pytest.raises(SceneError, match="r.json does not fit .*a.png"):
+        scene_from_files(tmp_path / "a.png", tmp_path / "r.json")
+
+
+@needs_photo
+def test_proposed_regions_find_objects_in_the_real_photo():
+    boxes = propose_regions(load_image(PHOTO))
+    assert 10 <= len(boxes) <= 30
+    objects = np.array(list(json.loads(PHOTO_BOXES.read_text())["boxes"].values()))
+    from core_model.boxes import iou_matrix
+    found = (iou_matrix(objects, boxes).max(axis=1) > 0.5).mean()
+    assert found > 0.5, found
+
+
+# --- per-tab session ------------------------------------------------------------------------
+
+def test_session_scores_exactly_what_the_scorer_scores(scorer):
+    session = Session(scorer)
+    scene = small_scene()
+    session.load(scene, "s")
+    result = session.score("grab the red bottle")
+    ref = scorer.score(scene, "grab the red bottle", attention=True)
+    np.testing.assert_allclose(result.probs, ref.probs, atol=1e-6)
+    assert session.selected == ref.best
+
+
+@pytest.mark.parametrize("layer, head", [(0, 1), (1, "mean"), ("mean", 3), ("rollout", "mean")])
+def test_attention_views_are_core_model_attention(scorer, layer, head):
+    session = Session(scorer)
+    session.load(small_scene(), "s")
+    result = session.score("pick up the blue can")
+    options = ViewOptions(layer=layer, head=head, word=2)
+    k = 1
+    views = attention_views(result, k, options)
+    attn = result.attention[k]
+    np.testing.assert_allclose(views.matrix, select(attn, layer, head), atol=1e-6)
+    np.testing.assert_allclose(views.word_regions,
+                               word_to_regions(attn, result.layout, layer, head)[2], atol=1e-6)
+    np.testing.assert_allclose(views.target_words,
+                               target_to_words(attn, result.layout, layer, head), atol=1e-6)
+
+
+def test_a_click_selects_the_box_under_it_and_a_miss_keeps_the_selection(scorer):
+    session = Session(scorer)
+    ld = session.load(small_scene(), "s")
+    session.score("grab the box")
+    x, y = 60 * ld.display.scale, 60 * ld.display.scale   # inside boxes 0 and 1: 1 is smaller
+    assert session.pick_at(x, y) == 1 and session.selected == 1
+    assert session.pick_at(ld.display.width - 1, 5) is None   # no box there
+    assert session.selected == 1
+    assert session.pick_at(ld.display.width + 10, 5) is None  # on the legend
+
+
+def test_an_empty_instruction_clears_the_scores_instead_of_showing_stale_ones(scorer):
+    session = Session(scorer)
+    session.load(small_scene(), "s")
+    session.score("grab the box")
+    with pytest.raises(EmptyInstructionError):
+        session.score("   ")
+    assert session.result is None
+    canvas = session.canvas()          # still drawable: grey boxes, no probabilities
+    assert canvas.shape[0] == session.loaded.display.height
+
+
+def test_canvas_size_does_not_change_when_a_word_is_picked(scorer):
+    session = Session(scorer)
+    session.load(small_scene(), "s")
+    session.score("grab the box")
+    plain = session.canvas()
+    session.options.word = 1
+    tinted = session.canvas()
+    assert plain.shape == tinted.shape and not np.array_equal(plain, tinted)
+
+
+# --- the page's handlers, on a real viser server (no browser) -------------------------------
+
+@pytest.fixture()
+def server():
+    import viser
+    srv = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    yield srv
+    srv.stop()
+
+
+def make_page(server, scorer, scene=None, examples=("grab the red can", "pick up the box")):
+    return InteractivePage(server.gui, server.scene, scorer,
+                           StartScene(scene or small_scene(), "test scene", list(examples)),
+                           scoring_lock=__import__("threading").Lock())
+
+
+def table_probs(page) -> dict[int, float]:
+    out = {}
+    for row in page.table.rows:
+        rank, rest = row.label.split(". region ")
+        k, p = rest.split(" · p=")
+        out[int(k)] = float(p)
+    return out
+
+
+def test_page_table_shows_the_scorers_probabilities_ranked(server, scorer):
+    page = make_page(server, scorer)
+    page.set_instruction("pick up the box")
+    ref = scorer.score(page.session.loaded.prepared, "pick up the box")
+    shown = table_probs(page)
+    assert shown == {k: pytest.approx(float(ref.probs[k]), abs=6e-5) for k in range(4)}
+    labels = [r.label for r in page.table.rows]
+    assert labels[0].startswith(f"1. region {ref.best} · ")
+    assert page.table.rows[0].color == "pink"             # the best is selected by default
+
+
+def test_page_shows_oov_pieces_and_empty_instruction_errors(server, scorer):
+    page = make_page(server, scorer)
+    page.set_instruction("grab the rectangle box")
+    assert "tdu-split" in page.instruction.pieces.content
+    assert "rec ##tangle" in page.instruction.pieces.content
+    page.set_instruction("")
+    assert "tdu-error" in page.instruction.pieces.content
+    assert all("p=-" in r.label for r in page.table.rows)
+
+
+def test_bad_uploads_leave_the_scene_and_say_why(server, scorer, tmp_path):
+    page = make_page(server, scorer)
+    before = page.session.loaded
+    big = b"\x89PNG\r\n\x1a\n" + b"\x00\x00\x00\rIHDR" + (20000).to_bytes(4, "big") * 2 + \
+        b"\x08\x02\x00\x00\x00" + b"\x00" * 64
+    ok, png = cv2.imencode(".png", np.zeros((40, 40, 3), np.uint8))
+    for name, data, message in [("empty.png", b"", "empty"),
+                                ("notes.txt", b"hello, not an image", "not a readable image"),
+                                ("cut.png", png.tobytes()[:60], "not a readable image"),
+                                ("huge.png", big, "20000 x 20000")]:
+        assert not page.load_upload(name, data)
+        assert message in page.upload_status.content and "refused" in page.upload_status.content
+        assert page.session.loaded is before
+    assert page.load_upload("ok.png", png.tobytes())
+    assert page.session.loaded.name == "ok.png" and "ok.png" in page.upload_status.content
+    assert page.session.result is not None
+
+
+def test_the_app_refuses_a_taken_port_and_the_share_tunnel(scorer):
+    port = free_port()
+    start = StartScene(small_scene(), "s", ["grab it"])
+    app = ViewerApp(scorer, start, port=port)
+    try:
+        import viser._messages
+        assert app.server.get_host() == "127.0.0.1"
+        handlers = app.server._websock_server._incoming_handlers
+        assert viser._messages.ShareUrlRequest not in handlers
+        with pytest.raises(PortTaken, match=f"port {port} is in use"):
+            ViewerApp(scorer, start, port=port)
+    finally:
+        app.stop()
+
+
+# --- command line ---------------------------------------------------------------------------
+
+def run_cli(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "viewer.cli", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_cli_refuses_bad_inputs_with_one_line(tmp_path, checkpoint):
+    out = run_cli("--checkpoint", str(tmp_path / "nope"))
+    assert out.returncode == 2 and "is not a folder" in out.stderr
+    assert "Traceback" not in out.stderr
+    out = run_cli("--regions", str(tmp_path / "r.json"))
+    assert out.returncode == 2 and "--regions needs --image" in out.stderr
+    (tmp_path / "bad.png").write_bytes(b"")
+    out = run_cli("--checkpoint", str(checkpoint), "--image", str(tmp_path / "bad.png"))
+    assert out.returncode == 2 and "empty (0 bytes)" in out.stderr
+
+
+def test_cli_refuses_a_scene_the_model_cannot_read_before_serving(tmp_path):
+    tiny = save_checkpoint(tmp_path / "tiny", TargetDependentUniter(make_config("tiny")),
+                           InstructionTokenizer())
+    cv2.imwrite(str(tmp_path / "a.png"), np.zeros((60, 80, 3), np.uint8))
+    out = run_cli("--checkpoint", str(tiny), "--image", str(tmp_path / "a.png"), "--port",
+                  str(free_port()))
+    assert out.returncode == 2 and "reads precomputed region features" in out.stderr

@@ -1,0 +1,1 @@
+"""tdu-viewer: the interactive web debugger (viser) for Target-dependent UNITER."""

@@ -1,0 +1,253 @@
+"""The viser app: a server whose every browser tab gets its own interactive page.
+
+Interactive mode: one scene (from the command line, or uploaded into a tab), an instruction box
+that rescores as the user types, boxes coloured by p(target), and the attention panel.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import viser
+import viser._messages
+
+from core_model import Scene, Scorer
+from core_model.boxes import BoxError
+from core_model.scene import SceneError, decode_image
+from core_model.tokenizer import TokenizerError
+
+from .regions import propose_regions
+from .state import Session
+from .views import AttentionPanel, CandidateTable, ImageView, InstructionBox
+
+DEBOUNCE_S = 0.15              # viser sends every keystroke; score once typing pauses
+MAX_UPLOAD_BYTES = 20_000_000
+MAX_UPLOAD_PIXELS = 25_000_000
+
+
+class PortTaken(RuntimeError):
+    pass
+
+
+@dataclass
+class StartScene:
+    scene: Scene
+    name: str
+    examples: list[str]
+
+
+class Debouncer:
+    """Call `fn(value)` once no new value arrived for `delay` seconds."""
+
+    def __init__(self, delay: float, fn: Callable[[str], None]):
+        self.delay, self.fn = delay, fn
+        self.timer: threading.Timer | None = None
+        self.lock = threading.Lock()
+
+    def __call__(self, value: str) -> None:
+        with self.lock:
+            if self.timer is not None:
+                self.timer.cancel()
+            self.timer = threading.Timer(self.delay, self.fn, (value,))
+            self.timer.daemon = True
+            self.timer.start()
+
+    def cancel(self) -> None:
+        with self.lock:
+            if self.timer is not None:
+                self.timer.cancel()
+
+
+def image_from_upload(name: str, data: bytes):
+    """An uploaded file as an RGB image, or SceneError saying why not."""
+    if len(data) > MAX_UPLOAD_BYTES:
+        raise SceneError(f"{name} is {len(data) / 1e6:.1f} MB; uploads are limited to "
+                         f"{MAX_UPLOAD_BYTES / 1e6:.0f} MB")
+    return decode_image(data, name=name, max_pixels=MAX_UPLOAD_PIXELS)
+
+
+class InteractivePage:
+    """One tab: the pieces from views.py wired to a Session. All changes go through `lock`, so
+    callbacks from viser's thread pool and the debounce timer never interleave."""
+
+    def __init__(self, gui: viser.GuiApi, scene_api: viser.SceneApi, scorer: Scorer,
+                 start: StartScene, scoring_lock: threading.Lock,
+                 notify: Callable[[str, str], None] = lambda title, body: None,
+                 camera: viser.CameraHandle | None = None):
+        self.lock = threading.RLock()
+        self.camera = camera
+        self.session = Session(scorer, scoring_lock)
+        self.notify = notify
+        self.session.load(start.scene, start.name, start.examples)
+        self.last_ms: float | None = None
+        cfg = scorer.config
+
+        self.image = ImageView(scene_api, self._clicked)
+        gui.main_panel.dock_right()
+        gui.main_panel.set_width(380)
+        side = gui.add_panel()
+        with side.add_tab("Attention"):
+            self.attention = AttentionPanel(gui, cfg.num_layers, cfg.num_heads,
+                                            self.session.options, self._attention_changed)
+        side.dock_left()
+        side.set_width(430)
+        self.status = gui.add_markdown("")
+        self.debounce = Debouncer(DEBOUNCE_S, self.set_instruction)
+        with gui.add_folder("Instruction"):
+            self.instruction = InstructionBox(gui, start.examples, self.debounce)
+        with gui.add_folder("Boxes"):
+            self.threshold = gui.add_slider("Threshold", 0.0, 1.0, 0.01,
+                                            self.session.options.threshold)
+            self.hide = gui.add_checkbox("Hide below threshold", False)
+            self.threshold.on_update(lambda _: self._options_changed())
+            self.hide.on_update(lambda _: self._options_changed())
+        self.table = CandidateTable(gui, self.pick)
+        with gui.add_folder("Image"):
+            self.upload = gui.add_upload_button("Upload image", mime_type="image/*",
+                                                hint=f"PNG or JPEG, up to "
+                                                f"{MAX_UPLOAD_BYTES // 1_000_000} MB and "
+                                                f"{MAX_UPLOAD_PIXELS // 1_000_000} MP; "
+                                                f"regions are proposed anew")
+            self.upload_status = gui.add_markdown("")
+            self.upload.on_upload(lambda _: self.load_upload(self.upload.value.name,
+                                                             self.upload.value.content))
+        self.set_instruction(self.instruction.text.value)
+        if camera is not None:
+            self._fit_camera()
+            camera.on_update(self._camera_moved)
+
+    # --- events (each takes the lock, updates the session, redraws what changed) ---
+    def set_instruction(self, text: str) -> None:
+        with self.lock:
+            t0 = time.perf_counter()
+            try:
+                result = self.session.score(text)
+                self.attention.set_words(result.encoding)
+                self.instruction.show(result.encoding)
+            except TokenizerError as exc:
+                self.instruction.show(None, error=str(exc))
+            self.redraw()
+            self.last_ms = 1000 * (time.perf_counter() - t0)
+            self._show_status()
+
+    def pick(self, k: int | None) -> None:
+        with self.lock:
+            self.session.pick(k)
+            self.redraw()
+
+    def _clicked(self, x: float, y: float) -> None:
+        with self.lock:
+            if self.session.pick_at(x, y) is not None:
+                self.redraw()
+
+    def _options_changed(self) -> None:
+        with self.lock:
+            self.session.options.threshold = float(self.threshold.value)
+            self.session.options.hide_below = bool(self.hide.value)
+            self.image.show(self.session.canvas())
+
+    def _attention_changed(self) -> None:
+        with self.lock:
+            self.redraw()
+
+    def load_upload(self, name: str, data: bytes) -> bool:
+        """Replace this tab's scene by an uploaded image; a bad file only earns a message."""
+        with self.lock:
+            try:
+                image = image_from_upload(name, data)
+                self.session.load(Scene(boxes=propose_regions(image), image=image), name,
+                                  self.session.loaded.examples)
+            except (SceneError, BoxError) as exc:
+                self.upload_status.content = f"**Upload refused:** {exc}"
+                self.notify("Upload refused", str(exc))
+                return False
+            self.upload_status.content = (f"Showing **{name}** ({image.shape[1]} x "
+                                          f"{image.shape[0]}), {len(self.session.loaded.scene)} "
+                                          f"proposed regions.")
+            self.set_instruction(self.instruction.text.value)
+            self._fit_camera()
+            return True
+
+    def close(self) -> None:
+        """The tab went away: drop a pending rescore."""
+        self.debounce.cancel()
+
+    # --- drawing ---
+    def _fit_camera(self) -> None:
+        if self.camera is not None:
+            self.fitted_aspect = float(self.camera.aspect)
+            self.image.fit_camera(self.camera)
+
+    def _camera_moved(self, camera: viser.CameraHandle) -> None:
+        """Refit when the canvas changes shape (window resized, panels docked), not when the
+        user pans or zooms."""
+        if abs(float(camera.aspect) - self.fitted_aspect) > 0.02:
+            with self.lock:
+                self._fit_camera()
+
+    def redraw(self) -> None:
+        s = self.session
+        self.image.show(s.canvas())
+        self.table.show(s.result, len(s.loaded.scene), s.selected)
+        self.attention.show(s.result, s.selected)
+        self._show_status()
+
+    def _show_status(self) -> None:
+        s, ld = self.session, self.session.loaded
+        line = f"**{ld.name}**: {len(ld.scene)} regions"
+        if s.result is not None:
+            best = s.result.best
+            line += f"; best **region {best}** p={s.result.probs[best]:.4f}"
+            if s.selected != best:
+                line += f"; selected **region {s.selected}** p={s.result.probs[s.selected]:.4f}"
+        if self.last_ms is not None:
+            line += f"  \n_scored and drawn in {self.last_ms:.0f} ms_"
+        self.status.content = line
+
+
+class ViewerApp:
+    """The server. Every connecting tab gets its own InteractivePage on `client.gui` and
+    `client.scene`, so two people never see each other's instruction or selection."""
+
+    def __init__(self, scorer: Scorer, start: StartScene, host: str = "127.0.0.1",
+                 port: int = 8080):
+        self.scorer, self.start_scene = scorer, start
+        self.scoring_lock = threading.Lock()
+        self.pages: dict[int, InteractivePage] = {}
+        scorer.prepare(start.scene)   # a scene this model cannot read fails now, not per tab
+        self.server = viser.ViserServer(host=host, port=port, label="tdu-viewer", verbose=False)
+        if self.server.get_port() != port:
+            actual = self.server.get_port()
+            self.server.stop()
+            raise PortTaken(f"port {port} is in use (viser would have moved to {actual}); pass "
+                            f"another --port")
+        # Any tab could otherwise ask viser to open a public tunnel through share.viser.studio.
+        self.server._websock_server.unregister_handler(viser._messages.ShareUrlRequest)
+        self.server.scene.set_up_direction("-y")   # image rows run down the screen
+        self.server.gui.configure_theme(control_width="large", show_share_button=False,
+                                        show_logo=False)
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(self._disconnect)
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.server.get_host()}:{self.server.get_port()}/"
+
+    def _connect(self, client: viser.ClientHandle) -> None:
+        page = InteractivePage(client.gui, client.scene, self.scorer, self.start_scene,
+                               self.scoring_lock,
+                               notify=lambda t, b: client.add_notification(
+                                   t, b, color="red", auto_close_seconds=8),
+                               camera=client.camera)
+        self.pages[client.client_id] = page
+
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        page = self.pages.pop(client.client_id, None)
+        if page is not None:
+            page.close()
+
+    def stop(self) -> None:
+        self.server.stop()

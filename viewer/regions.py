@@ -1,0 +1,101 @@
+"""Where a viewer scene comes from: an image file plus a regions file, or proposed regions.
+
+A regions file is JSON:
+    {"boxes": [[x1, y1, x2, y2], ...],        # pixels (or "box_format": "xywh")
+     "features": "regions.npz",              # optional, relative to this file: array "features"
+     "instructions": ["grab the ...", ...]}  # optional examples for the page's dropdown
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from core_model import proposals
+from core_model.boxes import BoxError, as_boxes, xywh_to_xyxy
+from core_model.scene import Scene, SceneError, load_image
+
+ASSETS = Path(__file__).parent / "assets"
+EXAMPLE_IMAGE = ASSETS / "example_scene.png"
+EXAMPLE_REGIONS = ASSETS / "example_regions.json"
+DEFAULT_EXAMPLES = [
+    "grab the red bottle in the upper left box",
+    "pick up the blue can on the right",
+    "move the small white box to the lower right box",
+]
+MAX_PROPOSALS = 30   # enough for a tabletop scene; each is one row of the candidate table
+
+
+@dataclass
+class Regions:
+    boxes: np.ndarray
+    features: np.ndarray | None = None
+    instructions: list[str] = field(default_factory=list)
+
+
+def load_regions(path: str | Path) -> Regions:
+    """Read and check a regions file; every problem raises SceneError naming the file."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise SceneError(f"regions file {path} does not exist") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise SceneError(f"regions file {path} is not readable JSON: {exc}") from exc
+    if not isinstance(data, dict) or "boxes" not in data:
+        raise SceneError(f"regions file {path} must be a JSON object with a 'boxes' list")
+    fmt = data.get("box_format", "xyxy")
+    if fmt not in ("xyxy", "xywh"):
+        raise SceneError(f"{path}: box_format must be 'xyxy' or 'xywh', not {fmt!r}")
+    try:
+        raw = data["boxes"]
+        if fmt == "xywh":
+            raw = [xywh_to_xyxy(*b) for b in raw]
+        boxes = as_boxes(raw)
+    except (BoxError, TypeError, ValueError) as exc:
+        raise SceneError(f"{path}: {exc}") from exc
+    features = None
+    if data.get("features"):
+        features = _load_features(path.parent / data["features"], len(boxes))
+    instructions = data.get("instructions", [])
+    if not isinstance(instructions, list) or not all(isinstance(t, str) for t in instructions):
+        raise SceneError(f"{path}: 'instructions' must be a list of strings")
+    return Regions(boxes=boxes, features=features, instructions=instructions)
+
+
+def _load_features(path: Path, n: int) -> np.ndarray:
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            if "features" not in npz:
+                raise SceneError(f"{path} has no 'features' array (has {sorted(npz.files)})")
+            feats = np.asarray(npz["features"], dtype=np.float32)
+    except (OSError, ValueError) as exc:
+        raise SceneError(f"region features {path} cannot be read: {exc}") from exc
+    if feats.ndim != 2 or feats.shape[0] != n:
+        raise SceneError(f"{path}: features are {list(feats.shape)}; the regions file has "
+                         f"{n} boxes (need [{n}, D])")
+    return feats
+
+
+def propose_regions(image: np.ndarray) -> np.ndarray:
+    """Candidate boxes (xyxy pixels, best first) for an image that comes without any."""
+    return proposals.propose_regions(image, max_regions=MAX_PROPOSALS).boxes
+
+
+def scene_from_files(image: str | Path | None, regions: str | Path | None
+                     ) -> tuple[Scene, list[str]]:
+    """(scene, example instructions) for the command line; no image means the bundled example."""
+    if image is None:
+        image, regions = EXAMPLE_IMAGE, regions or EXAMPLE_REGIONS
+    img = load_image(image)
+    if regions is None:
+        return Scene(boxes=propose_regions(img), image=img), list(DEFAULT_EXAMPLES)
+    found = load_regions(regions)
+    try:
+        scene = Scene(boxes=found.boxes, image=img, features=found.features)
+    except BoxError as exc:
+        raise SceneError(f"{regions} does not fit {image}: {exc}") from exc
+    return scene, found.instructions or list(DEFAULT_EXAMPLES)

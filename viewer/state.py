@@ -1,0 +1,142 @@
+"""One browser tab's state: its scene, instruction, scores, selection and attention choices.
+
+Nothing here knows about viser, so every rule of the page (what is selected, what a click hits,
+which attention numbers are shown) is tested without a browser.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from core_model import Scene, Scorer, ScoreResult
+from core_model.attention import Head, Layer, select
+
+from . import render
+
+
+@dataclass
+class ViewOptions:
+    threshold: float = 0.5          # the paper's decision threshold
+    hide_below: bool = False        # hide boxes under the threshold instead of dimming them
+    layer: Layer = "mean"
+    head: Head = "mean"
+    word: int | None = None         # sequence position of the picked word piece
+
+
+@dataclass
+class LoadedScene:
+    """A scene with everything derived from it once: model inputs and the scaled picture."""
+
+    scene: Scene
+    name: str
+    prepared: object
+    display: render.Display
+    picture: np.ndarray             # the image at display size
+    boxes: np.ndarray               # boxes in display pixels
+    examples: list[str] = field(default_factory=list)
+
+
+@dataclass
+class AttentionViews:
+    matrix: np.ndarray                # [L, L] rows attend to columns
+    target_words: np.ndarray          # [T] the candidate's [TARGET] token -> word pieces
+    word_regions: np.ndarray | None   # [N] the picked piece -> context regions
+
+
+def attention_views(result: ScoreResult, candidate: int, options: ViewOptions) -> AttentionViews:
+    """What the page shows of one candidate's sequence, for the chosen layer and head."""
+    layout = result.layout
+    matrix = select(result.attention[candidate], options.layer, options.head)
+    return AttentionViews(matrix=matrix, target_words=matrix[layout.target, :layout.text_len],
+                          word_regions=None if options.word is None
+                          else matrix[options.word, layout.regions])
+
+
+def candidate_at(boxes: np.ndarray, x: float, y: float) -> int | None:
+    """The smallest box containing image point (x, y): nested boxes stay pickable."""
+    b = np.asarray(boxes)
+    inside = (b[:, 0] <= x) & (x <= b[:, 2]) & (b[:, 1] <= y) & (y <= b[:, 3])
+    if not inside.any():
+        return None
+    area = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    return int(np.where(inside)[0][np.argmin(area[inside])])
+
+
+class Session:
+    def __init__(self, scorer: Scorer, scoring_lock: threading.Lock | None = None):
+        self.scorer = scorer
+        self.scoring_lock = scoring_lock or threading.Lock()  # shared: one forward at a time
+        self.loaded: LoadedScene | None = None
+        self.result: ScoreResult | None = None
+        self.instruction = ""
+        self.options = ViewOptions()
+        self.picked: int | None = None    # the user's choice; None follows the best candidate
+
+    def load(self, scene: Scene, name: str, examples: list[str] | None = None) -> LoadedScene:
+        """Prepare a scene (raises SceneError when the model cannot read it); the old one stays
+        until this succeeds."""
+        if scene.image is None:
+            raise ValueError("the viewer shows a scene's image: this scene has none")
+        with self.scoring_lock:
+            prepared = self.scorer.prepare(scene)
+        display = render.Display.fit(scene.width, scene.height)
+        self.loaded = LoadedScene(scene=scene, name=name, prepared=prepared, display=display,
+                                  picture=render.scaled_image(scene.image, display),
+                                  boxes=scene.boxes * display.scale,
+                                  examples=list(examples or []))
+        self.result, self.picked, self.options.word = None, None, None
+        return self.loaded
+
+    def score(self, instruction: str) -> ScoreResult:
+        """Rescore for a new instruction (EmptyInstructionError etc. propagate, clearing the
+        scores so stale probabilities are never shown for a different text)."""
+        self.instruction = instruction
+        self.result = None
+        with self.scoring_lock:
+            result = self.scorer.score(self.loaded.prepared, instruction, attention=True)
+        self.result = result
+        if self.options.word is not None and self.options.word >= result.layout.text_len:
+            self.options.word = None
+        return result
+
+    @property
+    def selected(self) -> int | None:
+        if self.picked is not None:
+            return self.picked
+        return None if self.result is None else self.result.best
+
+    def pick(self, k: int | None) -> None:
+        if k is not None and not 0 <= k < len(self.loaded.scene):
+            raise IndexError(f"candidate {k} out of range 0..{len(self.loaded.scene) - 1}")
+        self.picked = k
+
+    def pick_at(self, x: float, y: float) -> int | None:
+        """Select the candidate under canvas pixel (x, y); a miss keeps the selection."""
+        point = self.loaded.display.to_image(x, y)
+        k = None if point is None else candidate_at(self.loaded.scene.boxes, *point)
+        if k is not None:
+            self.pick(k)
+        return k
+
+    def canvas(self) -> np.ndarray:
+        """The picture: boxes coloured by p, tinted by the picked word's attention, legends."""
+        ld, opts = self.loaded, self.options
+        picture = ld.picture
+        weights = None
+        if self.result is not None and opts.word is not None:
+            weights = attention_views(self.result, self.selected, opts).word_regions
+            picture = render.tint_regions(picture, ld.boxes, weights)
+        # the attention legend keeps its place while hidden, so the canvas never changes size
+        attn = render.legend(ld.display.height, "attn", render.INFERNO, top_label="max")
+        if weights is None:
+            attn[:] = 255
+        probs = None if self.result is None else self.result.probs
+        drawn = render.draw_boxes(picture, ld.boxes, probs, threshold=opts.threshold,
+                                  hide_below=opts.hide_below,
+                                  best=None if probs is None else self.result.best,
+                                  selected=self.selected)
+        return render.compose(drawn, render.legend(ld.display.height, "p(target)",
+                                                   marker=opts.threshold), attn)

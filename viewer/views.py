@@ -1,0 +1,235 @@
+"""Reusable pieces of the page, each fed a scene, a ScoreResult and the view options.
+
+Every piece is built on a GuiApi/SceneApi: `client.gui`/`client.scene` for one tab (the page's
+normal use), `server.gui`/`server.scene` in benchmarks. A second mode (e.g. browsing a dataset's
+predictions) reuses them with its own controls around them.
+"""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Callable
+
+import numpy as np
+import viser
+
+from core_model import ScoreResult
+from core_model.tokenizer import Encoding
+
+from . import render
+from .state import ViewOptions, attention_views
+
+IMAGE_HEIGHT = 3.0   # world units of the image mesh; its width follows the aspect ratio
+LAYERS_MEAN, LAYERS_ROLLOUT, HEADS_MEAN, NO_WORD = "mean over layers", "rollout", \
+    "mean over heads", "(none)"
+
+
+class ImageView:
+    """The canvas as an image mesh in the 3D scene, because only scene nodes report clicks
+    (GUI images have no click events). Reports clicks as canvas pixels."""
+
+    def __init__(self, scene: viser.SceneApi, on_click: Callable[[float, float], None]):
+        self.scene = scene
+        self.on_click = on_click
+        self.handle: viser.ImageHandle | None = None
+        self.size = (0, 0)
+
+    @property
+    def world_size(self) -> tuple[float, float]:
+        w, h = self.size
+        return IMAGE_HEIGHT * w / max(h, 1), IMAGE_HEIGHT
+
+    def show(self, canvas: np.ndarray) -> None:
+        h, w = canvas.shape[:2]
+        if self.handle is not None and self.size == (w, h):
+            self.handle.image = canvas
+            return
+        if self.handle is not None:
+            self.handle.remove()
+        self.size = (w, h)
+        rw, rh = self.world_size
+        self.handle = self.scene.add_image("/canvas", canvas, rw, rh, format="jpeg",
+                                           jpeg_quality=88, cast_shadow=False,
+                                           receive_shadow=False)
+        self.handle.on_click(self._clicked)
+
+    def _clicked(self, event: viser.SceneNodePointerEvent) -> None:
+        origin, direction = np.array(event.ray_origin), np.array(event.ray_direction)
+        if abs(direction[2]) < 1e-9:
+            return
+        p = origin + (-origin[2] / direction[2]) * direction   # hit on the z = 0 plane
+        rw, rh = self.world_size
+        self.on_click((p[0] / rw + 0.5) * self.size[0], (p[1] / rh + 0.5) * self.size[1])
+
+    def fit_camera(self, camera: viser.CameraHandle) -> None:
+        """Look straight at the whole image (OpenCV convention: x right, y down, so the
+        camera sits at -z with -y up; the app sets the scene's up direction to match)."""
+        rw, rh = self.world_size
+        half_fov = float(camera.fov) / 2
+        distance = 1.04 * max(rh / 2, rw / (2 * float(camera.aspect))) / np.tan(half_fov)
+        camera.up_direction = (0.0, -1.0, 0.0)
+        camera.position = (0.0, 0.0, -distance)
+        camera.look_at = (0.0, 0.0, 0.0)
+
+
+class CandidateTable:
+    """Ranked candidates, one button per row: "rank. region k · p=0.1234". A click selects."""
+
+    def __init__(self, gui: viser.GuiApi, on_pick: Callable[[int], None],
+                 title: str = "Candidates (ranked)"):
+        self.gui = gui
+        self.folder = gui.add_folder(title)
+        self.on_pick = on_pick
+        self.rows: list[viser.GuiButtonHandle] = []
+        self.order: list[int] = []
+
+    def show(self, result: ScoreResult | None, num_regions: int, selected: int | None) -> None:
+        if len(self.rows) != num_regions:
+            for row in self.rows:
+                row.remove()
+            with self.folder:
+                self.rows = [self._row(i) for i in range(num_regions)]
+        self.order = result.ranked() if result is not None else list(range(num_regions))
+        for rank, (row, k) in enumerate(zip(self.rows, self.order, strict=True)):
+            p = "-" if result is None else f"{result.probs[k]:.4f}"
+            row.label = f"{rank + 1}. region {k} · p={p}"
+            row.color = "pink" if k == selected else "gray"
+
+    def _row(self, i: int) -> viser.GuiButtonHandle:
+        button = self.gui.add_button(f"row {i}")
+        button.on_click(lambda _: self.on_pick(self.order[i]))
+        return button
+
+
+class InstructionBox:
+    """The instruction text, example instructions to pick from and the word pieces it became,
+    with split words and [UNK] marked (the paper's OOV errors)."""
+
+    def __init__(self, gui: viser.GuiApi, examples: list[str], on_text: Callable[[str], None]):
+        self.examples = gui.add_dropdown("Examples", ["(pick an example)"] + examples)
+        self.text = gui.add_text("Instruction", examples[0] if examples else "")
+        self.pieces = gui.add_html("")
+        self.text.on_update(lambda _: on_text(self.text.value))
+
+        @self.examples.on_update
+        def _(_) -> None:
+            if self.examples.value in examples:
+                self.text.value = self.examples.value   # fires text.on_update: rescore
+
+    def set_examples(self, examples: list[str]) -> None:
+        self.examples.options = ["(pick an example)"] + examples
+
+    def show(self, encoding: Encoding | None, error: str | None = None) -> None:
+        self.pieces.content = error_html(error) if error else pieces_html(encoding)
+
+
+def pieces_html(encoding: Encoding) -> str:
+    spans = []
+    for word in encoding.words:
+        kind = "unk" if word.unknown else "split" if word.split else "ok"
+        style = {"unk": "background:#ffd0d0;border-bottom:2px solid #d00",
+                 "split": "background:#fff0c0;border-bottom:2px dashed #c80",
+                 "ok": "background:#eef"}[kind]
+        title = html.escape(f"{word.text} -> {' '.join(word.pieces)}")
+        inner = "&#8203;".join(html.escape(p) for p in word.pieces)   # zero-width break
+        spans.append(f'<span class="tdu-word tdu-{kind}" title="{title}" style="{style};'
+                     f'padding:1px 3px;margin:1px;border-radius:3px;display:inline-block">'
+                     f'{" ".join(html.escape(p) for p in word.pieces) if word.split else inner}'
+                     f'</span>')
+    notes = []
+    oov = encoding.oov_words
+    if oov:
+        notes.append("OOV: " + ", ".join(
+            f"<b>{html.escape(w.text)}</b> &rarr; {html.escape(' '.join(w.pieces))}" for w in oov))
+    if encoding.truncated:
+        notes.append(f"truncated from {encoding.original_length} to {len(encoding)} pieces")
+    return (f'<div style="font-size:0.85em">{" ".join(spans)}'
+            f'<div class="tdu-oov" style="color:#a50;margin-top:4px">{"<br>".join(notes)}</div>'
+            f'</div>')
+
+
+def error_html(message: str) -> str:
+    return (f'<div class="tdu-error" style="color:#b00;font-size:0.85em">'
+            f'{html.escape(message)}</div>')
+
+
+def bars_html(labels: list[str], values: np.ndarray, css: str, title: str) -> str:
+    """Labelled horizontal bars with the number printed (4 decimals), widths scaled to max."""
+    top = float(np.max(values)) if len(values) and np.max(values) > 0 else 1.0
+    rows = "".join(
+        f'<tr data-index="{i}"><td style="white-space:nowrap;padding-right:4px">'
+        f'{html.escape(lab)}</td><td style="width:100%"><div style="background:#5a7;height:9px;'
+        f'width:{100 * float(v) / top:.1f}%"></div></td><td class="v" style="font-family:'
+        f'monospace;padding-left:4px">{float(v):.4f}</td></tr>'
+        for i, (lab, v) in enumerate(zip(labels, values, strict=True)))
+    return (f'<div style="font-size:0.8em"><div style="margin:2px 0">{title}</div>'
+            f'<table class="{css}" style="width:100%;border-collapse:collapse">{rows}</table>'
+            f'</div>')
+
+
+class AttentionPanel:
+    """Attention of one candidate's sequence: layer (each, mean, rollout) x head (each, mean),
+    word -> regions for a picked piece, the candidate -> words bars, and the whole matrix."""
+
+    def __init__(self, gui: viser.GuiApi, num_layers: int, num_heads: int,
+                 options: ViewOptions, on_change: Callable[[], None]):
+        self.options = options
+        self.layer = gui.add_dropdown("Layer", [LAYERS_MEAN, LAYERS_ROLLOUT]
+                                      + [f"layer {i}" for i in range(num_layers)])
+        self.head = gui.add_dropdown("Head", [HEADS_MEAN] + [f"head {i}" for i in range(num_heads)])
+        self.word = gui.add_dropdown("Word", [NO_WORD],
+                                     hint="tint the boxes by how much this piece attends to them")
+        self.caption = gui.add_markdown("")
+        self.matrix = gui.add_image(np.full((8, 8, 3), 255, np.uint8), label="attention matrix "
+                                    "(rows attend to columns)", format="png")
+        self.target_words = gui.add_html("")
+        self.word_regions = gui.add_html("")
+        self.quiet = False      # set while the server itself changes a dropdown
+        for handle in (self.layer, self.head, self.word):
+            handle.on_update(lambda _: self._read(on_change))
+
+    def _read(self, on_change: Callable[[], None]) -> None:
+        layer, head, word = self.layer.value, self.head.value, self.word.value
+        self.options.layer = ("mean" if layer == LAYERS_MEAN else "rollout"
+                              if layer == LAYERS_ROLLOUT else int(layer.split()[1]))
+        self.options.head = "mean" if head == HEADS_MEAN else int(head.split()[1])
+        self.options.word = None if word == NO_WORD else int(word.split(":")[0])
+        if not self.quiet:
+            on_change()
+
+    def set_words(self, encoding: Encoding) -> None:
+        """Word choices for a new instruction; keeps the pick when that piece is still there."""
+        options = [NO_WORD] + [f"{i}: {p}" for i, p in enumerate(encoding.pieces)]
+        current = self.word.value
+        self.quiet = True
+        try:
+            self.word.options = options
+            self.word.value = current if current in options else NO_WORD
+        finally:
+            self.quiet = False
+
+    def show(self, result: ScoreResult | None, candidate: int | None) -> None:
+        if result is None or candidate is None:
+            self.caption.content = "_No scores yet: type an instruction._"
+            self.target_words.content = self.word_regions.content = ""
+            return
+        views = attention_views(result, candidate, self.options)
+        layout, pieces = result.layout, result.encoding.pieces
+        how = f"layer **{self.options.layer}**, head **{self.options.head}**"
+        self.caption.content = (f"Candidate **region {candidate}** (p={result.probs[candidate]:.4f})"
+                                f" as the target; {how}. Bars are scaled to their max.")
+        self.target_words.content = bars_html(
+            [f"{i}: {p}" for i, p in enumerate(pieces)], views.target_words, "tdu-r2w",
+            f"region {candidate} ([TARGET]) &rarr; word pieces")
+        if views.word_regions is None:
+            self.word_regions.content = ('<div style="font-size:0.8em;color:#666">Pick a word '
+                                         'to see word &rarr; regions.</div>')
+        else:
+            w = self.options.word
+            self.word_regions.content = bars_html(
+                [f"region {k}" for k in range(layout.num_regions)], views.word_regions,
+                "tdu-w2r", f"{html.escape(pieces[w])} (piece {w}) &rarr; regions")
+        blocks = (layout.text_len, layout.text_len + 1)
+        self.matrix.image = render.heatmap(views.matrix, result.labels, result.labels,
+                                           blocks=blocks,
+                                           highlight=layout.regions.start + candidate)
