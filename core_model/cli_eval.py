@@ -11,8 +11,14 @@ import numpy as np
 
 from .checkpoint import load_checkpoint
 from .dataset import MLUFIDataset
-from .evaluate import (accuracy_by_kind, confusion, format_report, predict, prediction_records,
-                       write_predictions)
+from .evaluate import (
+    accuracy_by_kind,
+    confusion,
+    format_report,
+    predict,
+    prediction_records,
+    write_predictions,
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -35,7 +41,8 @@ def run(args: argparse.Namespace) -> int:
     seed = args.data_seed if args.data_seed is not None else train_cfg.get("data_seed", 0)
     size = None if args.size == "all" else args.size
     dataset = MLUFIDataset(args.data, args.split, model.config, tokenizer, size=size, seed=seed,
-                           features_dir=args.features or train_cfg.get("features_dir"))
+                           features_dir=args.features or train_cfg.get("features_dir"),
+                           context_fraction=train_cfg.get("context_fraction", 1.0))
     probs = predict(model, dataset)
     labels = np.array([s.label for s in dataset.samples])
     metrics = confusion(labels, probs > 0.5)

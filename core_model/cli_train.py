@@ -54,6 +54,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="samples of one image kept together in a batch")
     p.add_argument("--sizes", default="paper",
                    help="samples per split: paper, all, or TRAIN,VAL,TEST")
+    p.add_argument("--context-fraction", type=float, default=d.context_fraction,
+                   help="share of each image's regions given as context (0.5: ablation iii)")
     p.add_argument("--features", default=None, help="folder of per-image .npz region features")
     p.add_argument("--init", default=None, help="pretraining run or checkpoint to start from")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
@@ -73,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
                       log_every=args.log_every, seed=args.seed, precision=args.precision,
                       freeze_region_encoder=args.freeze_region_encoder, per_image=args.per_image,
                       sizes=parse_sizes(args.sizes), data_seed=args.data_seed,
+                      context_fraction=args.context_fraction,
                       features_dir=args.features, init=args.init)
     if args.seeds == 1:
         summary = train(args.data, args.out, model_config, cfg, resume=args.resume,

@@ -64,17 +64,31 @@ def detect_regions(record: ImageRecord, seed: int = 0, features_dir: Path | None
     return det.boxes, det.scores, None
 
 
+def image_regions(record: ImageRecord, boxes: np.ndarray, conf: np.ndarray,
+                  features: np.ndarray | None, config: ModelConfig) -> ImageRegions:
+    """What the model reads of an image's regions: crops for the CNN, else the features."""
+    inputs = (features if features is not None else
+              crop_regions(load_image(record.image_path), boxes, config.crop_size))
+    return ImageRegions(boxes=boxes, conf=conf, inputs=inputs,
+                        loc=location_features(boxes, record.width, record.height))
+
+
 class MLUFIDataset(torch.utils.data.Dataset):
     """One split of a PFN-PIC-layout folder as balanced MLU-FI samples.
 
     size: "paper" (the paper's counts for the domain), an int, or None (every sample).
+    context_fraction: the share of an image's regions (most confident first) given as context;
+    0.5 is ablation (iii) of Table II.
     """
 
     def __init__(self, root: str | Path, split: str, config: ModelConfig,
                  tokenizer: InstructionTokenizer, *, size: int | str | None = "paper",
                  seed: int = 0, features_dir: str | Path | None = None, progress: bool = True,
-                 max_problems_shown: int = 10):
+                 context_fraction: float = 1.0, max_problems_shown: int = 10):
         self.root, self.split, self.config, self.seed = Path(root), split, config, seed
+        if not 0 < context_fraction <= 1:
+            raise ValueError(f"context_fraction must be in (0, 1]; got {context_fraction}")
+        self.context_fraction = context_fraction
         self.domain = dataset_domain(root)
         self.features_dir = Path(features_dir) if features_dir else None
         if config.region_features == "precomputed" and self.features_dir is None:
@@ -104,15 +118,9 @@ class MLUFIDataset(torch.utils.data.Dataset):
                                   f"({len(self.records)} images, {len(loaded.problems)} problems)")
 
         used = sorted({s.image_file for s in self.samples})
-        self.regions: dict[str, ImageRegions] = {}
-        for name in tqdm(used, desc=f"regions {split}", disable=not progress, leave=False):
-            record = self.records[name]
-            boxes, conf, features = detections[name]
-            inputs = (features if features is not None else
-                      crop_regions(load_image(record.image_path), boxes, config.crop_size))
-            self.regions[name] = ImageRegions(
-                boxes=boxes, conf=conf, loc=location_features(boxes, record.width, record.height),
-                inputs=inputs)
+        self.regions = {name: image_regions(self.records[name], *detections[name], config)
+                        for name in tqdm(used, desc=f"regions {split}", disable=not progress,
+                                         leave=False)}
         cache: dict[str, list[int]] = {}
         for s in self.samples:
             if s.instruction not in cache:
@@ -141,7 +149,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
             s = self.samples[i]
             start = offsets[s.image_file]
             targets.append(start + s.cand_idx)
-            contexts.append(range(start, start + len(self.regions[s.image_file].boxes)))
+            count = len(self.regions[s.image_file].boxes)
+            contexts.append(range(start, start + max(1, round(count * self.context_fraction))))
         input_ids, text_mask = pad_ids([self.token_ids[i] for i in indices], self.pad_id)
         context_index, context_mask = pad_index(contexts)
         regions = torch.from_numpy(np.concatenate(inputs))

@@ -181,11 +181,14 @@ class TargetDependentUniter(nn.Module):
         return sum(p.numel() for p in self.parameters()
                    if include_region_encoder or id(p) not in encoder)
 
-    def embed(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
-        """The input sequence [B, T + 1 + N, H] and its key mask [B, L]."""
+    def embed(self, batch: Batch, features: torch.Tensor | None = None
+              ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The input sequence [B, T + 1 + N, H] and its key mask [B, L]. `features` [R, D]
+        replaces the region encoder's output (pretraining masks some of them)."""
         types = self.token_type.weight
         text = self.text_embedder(batch.input_ids, types[TEXT_TYPE])
-        features = self.region_encoder(batch.regions)
+        if features is None:
+            features = self.region_encoder(batch.regions)
         context_projected = self.image_embedder.project(features, batch.region_loc)
         target_embedder = self.separate_target_embedder or self.image_embedder
         target_projected = (context_projected if self.separate_target_embedder is None
@@ -196,18 +199,29 @@ class TargetDependentUniter(nn.Module):
         ones = torch.ones_like(batch.target_index, dtype=torch.bool)[:, None]
         return x, torch.cat([batch.text_mask, ones, batch.context_mask], dim=1)
 
-    def forward(self, batch: Batch, output_attentions: bool = False,
-                output_hidden: bool = False) -> ModelOutput:
-        x, key_mask = self.embed(batch)
+    def encode(self, batch: Batch, features: torch.Tensor | None = None,
+               output_attentions: bool = False
+               ) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, ...] | None]:
+        """Final hidden states [B, L, H], key mask [B, L], per-layer attention (on request)."""
+        x, key_mask = self.embed(batch, features)
         attentions = []
         for layer in self.layers:
             x, probs = layer(x, key_mask)
             if output_attentions:
                 attentions.append(probs)
-        token = 0 if self.config.head_source == "cls" else batch.input_ids.shape[1]
-        logits = self.classifier(torch.tanh(self.pooler(x[:, token])))
+        return x, key_mask, tuple(attentions) if output_attentions else None
+
+    def head(self, hidden: torch.Tensor, text_len: int) -> torch.Tensor:
+        """Two-way logits from the pooled [CLS] (or the target token): the ITM head in
+        pretraining, the MLU-FI classifier in fine-tuning."""
+        token = 0 if self.config.head_source == "cls" else text_len
+        return self.classifier(torch.tanh(self.pooler(hidden[:, token])))
+
+    def forward(self, batch: Batch, output_attentions: bool = False,
+                output_hidden: bool = False) -> ModelOutput:
+        x, key_mask, attentions = self.encode(batch, output_attentions=output_attentions)
+        logits = self.head(x, batch.input_ids.shape[1])
         loss = (F.cross_entropy(logits.float(), batch.labels)
                 if batch.labels is not None else None)
-        return ModelOutput(logits=logits, loss=loss,
-                           attentions=tuple(attentions) if output_attentions else None,
+        return ModelOutput(logits=logits, loss=loss, attentions=attentions,
                            hidden=x if output_hidden else None, key_mask=key_mask)

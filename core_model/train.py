@@ -51,6 +51,7 @@ class TrainConfig:
     per_image: int = 4            # samples of one image kept together in a batch
     sizes: dict[str, int | str | None] = field(
         default_factory=lambda: {"train": "paper", "validation": "paper", "test": "paper"})
+    context_fraction: float = 1.0  # 0.5: ablation (iii), half the context regions
     data_seed: int = 0
     features_dir: str | None = None
     init: str | None = None       # a pretraining run or checkpoint to start from
@@ -167,7 +168,8 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
 
     datasets = {split: MLUFIDataset(data, split, model_config, tokenizer,
                                     size=cfg.sizes.get(split, "paper"), seed=cfg.data_seed,
-                                    features_dir=cfg.features_dir, progress=progress and rank == 0)
+                                    features_dir=cfg.features_dir, progress=progress and rank == 0,
+                                    context_fraction=cfg.context_fraction)
                 for split in ("train", "validation", "test")}
     train_set = datasets["train"]
     if len(train_set) < cfg.batch_size:
