@@ -9,9 +9,11 @@ import sys
 # name -> (module, help). Each module has add_arguments(parser) and run(args) -> int | None.
 COMMANDS: dict[str, tuple[str, str]] = {
     "info": ("core_model.cli_info", "versions, the tokenizer in use, where checkpoints are found"),
+    "synth": ("core_model.cli_synth", "write a synthetic PFN-PIC-like or WRS-like benchmark"),
     "data": ("core_model.cli_data", "check a dataset folder: counts per split, every problem"),
     "train": ("core_model.cli_train", "fine-tune with the paper's recipe (Table I)"),
     "eval": ("core_model.cli_eval", "accuracy, confusion matrix, accuracy by instruction kind"),
+    "pretrain": ("core_model.cli_pretrain", "UNITER pretraining: MLM, MRM, ITM + OT alignment"),
 }
 
 

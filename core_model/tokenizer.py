@@ -104,6 +104,16 @@ class InstructionTokenizer:
     def vocab_size(self) -> int:
         return len(self._hf)
 
+    @property
+    def mask_id(self) -> int:
+        return self._hf.mask_token_id
+
+    def random_id_range(self) -> range:
+        """Ids MLM may substitute at random: from '!' on, past [unused] and special pieces
+        (UNITER's v_range)."""
+        start = self._hf.convert_tokens_to_ids("!")
+        return range(start if start != self._hf.unk_token_id else 0, self.vocab_size)
+
     def encode(self, text: str, max_len: int | None = None) -> Encoding:
         """[CLS] pieces [SEP], truncated to `max_len` pieces with a warning, never an error."""
         if not isinstance(text, str):

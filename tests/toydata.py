@@ -30,12 +30,14 @@ def make_toy_dataset(root: Path, images: tuple[int, int, int] = (12, 4, 4), seed
                 bw, bh = int(rng.integers(30, 50)), int(rng.integers(25, 40))
                 cv2.rectangle(img, (x, y), (x + bw, y + bh), COLOURS[names[c]], -1)
                 objects.append({"bbox": {"x": x, "y": y, "width": bw, "height": bh},
-                                "dest_box": "tl",
+                                "dest_box": "tl", "kind": "box" if k % 2 else "ball",
                                 "instructions": [f"grab the {names[c]} block",
                                                  f"pick up the {names[c]} one"]})
             name = f"{counter}.png"
             counter += 1
             cv2.imwrite(str(root / "image_file" / name), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
-            lines.append(json.dumps({"image_file": name, "pcd_file": None, "objects": objects}))
+            description = " and ".join(f"a {names[c]} block" for c in colours[:2])
+            lines.append(json.dumps({"image_file": name, "pcd_file": None, "objects": objects,
+                                     "descriptions": [description + " on grey"]}))
         (root / f"en.{split}.jsonl").write_text("\n".join(lines) + "\n")
     return root

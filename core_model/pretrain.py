@@ -1,0 +1,343 @@
+"""UNITER pretraining for Target-dependent UNITER: MLM, MRM (feature regression and soft-label
+classification), ITM with word-region alignment by optimal transport (notes §3).
+
+Conditional masking: a step masks one modality only. Each step draws one task by mixing ratio.
+The backbone is saved as an ordinary checkpoint (RUN/backbone) whose two-way head is the ITM
+head, so `tdu train --init RUN` starts fine-tuning from it.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+from tqdm import tqdm
+
+from .batching import pad_ids, pad_index
+from .boxes import iou_matrix
+from .checkpoint import CheckpointError, save_checkpoint
+from .config import ModelConfig
+from .dataset import ImageRegions, detect_regions, image_regions
+from .ipot import ot_distance
+from .model import Batch, TargetDependentUniter
+from .pfnpic import load_split
+from .samples import label_regions, stable_seed
+from .tokenizer import InstructionTokenizer
+
+TASKS = ("itm", "mlm", "mrfr", "mrc")
+THUMBNAIL = 6   # MRFR target for crops: the region's 6x6 colour thumbnail (108 values)
+
+
+@dataclass
+class PretrainConfig:
+    steps: int = 20_000
+    batch_size: int = 32
+    lr: float = 5e-4
+    betas: tuple[float, float] = (0.9, 0.98)
+    eps: float = 1e-6
+    weight_decay: float = 0.01
+    warmup: float = 0.1
+    clip: float = 2.0
+    mix: dict[str, float] = field(default_factory=lambda: {"itm": 2, "mlm": 2, "mrfr": 1,
+                                                           "mrc": 1})
+    mask_prob: float = 0.15
+    itm_hard_negatives: float = 0.5   # share of ITM negatives that are another region of the
+    #                                   same image (the fine-tuning task); the rest swap images
+    ot_weight: float = 0.1
+    seed: int = 0
+    data_seed: int = 0
+    precision: str = "bf16"
+    log_every: int = 50
+    save_every: int = 1_000
+
+
+@dataclass
+class Pair:
+    image: str        # key into the corpus' images
+    text: list[int]   # word-piece ids
+    target: int       # the referred region (or a region of the described scene)
+
+
+class PretrainCorpus:
+    """Image-text pairs from the train split of one or more folders: every instruction with its
+    referred region, and every scene description with a region of that scene."""
+
+    def __init__(self, roots: list[str | Path], config: ModelConfig,
+                 tokenizer: InstructionTokenizer, *, seed: int = 0, progress: bool = True):
+        from .synth.catalog import KINDS
+        self.kinds = ("background",) + tuple(KINDS)
+        self.images: dict[str, ImageRegions] = {}
+        self.soft_labels: dict[str, np.ndarray] = {}
+        self.thumbnails: dict[str, np.ndarray] = {}
+        self.pairs: list[Pair] = []
+        rng = np.random.default_rng(stable_seed(seed, "corpus"))
+        for r, root in enumerate(roots):
+            records = load_split(root, "train").records
+            for record in tqdm(records, desc=f"corpus {Path(root).name}", disable=not progress,
+                               leave=False):
+                key = f"{r}/{record.image_file}"
+                boxes, conf, features = detect_regions(record, seed)
+                regions = image_regions(record, boxes, conf, features, config)
+                self.images[key] = regions
+                self.soft_labels[key] = self._soft_labels(record, boxes)
+                if config.region_features == "cnn":
+                    self.thumbnails[key] = thumbnails(regions.inputs)
+                for obj in record.objects:
+                    positive, _, _ = label_regions(boxes, obj.box_xyxy)
+                    if positive is None:
+                        continue
+                    for text in obj.instructions:
+                        self.pairs.append(Pair(key, tokenizer.encode(text).ids, positive))
+                for text in record.extra.get("descriptions") or []:
+                    self.pairs.append(Pair(key, tokenizer.encode(text).ids,
+                                           int(rng.integers(len(boxes)))))
+        if not self.pairs:
+            raise CheckpointError("the pretraining corpus is empty: no train split with "
+                                  "instructions in " + ", ".join(map(str, roots)))
+        self.keys = sorted(self.images)
+        self.mask_id = tokenizer.mask_id
+        self.random_ids = tokenizer.random_id_range()
+
+    def _soft_labels(self, record, boxes: np.ndarray) -> np.ndarray:
+        """[K, 1 + kinds]: each region's overlap with each object kind, the rest background."""
+        soft = np.zeros((len(boxes), len(self.kinds)), np.float32)
+        if record.objects:
+            ious = iou_matrix(boxes, record.gt_boxes)
+            for j, obj in enumerate(record.objects):
+                kind = obj.extra.get("kind")
+                if kind in self.kinds:
+                    soft[:, self.kinds.index(kind)] += ious[:, j]
+        soft[:, 0] = np.clip(1 - soft[:, 1:].sum(1), 0, 1)
+        return soft / soft.sum(1, keepdims=True)
+
+
+def thumbnails(crops: np.ndarray) -> np.ndarray:
+    """[K, 3, S, S] uint8 -> [K, 3 * THUMBNAIL^2] in [-1, 1]: what MRFR regresses for crops."""
+    t = torch.from_numpy(crops).float() / 127.5 - 1
+    return F.adaptive_avg_pool2d(t, THUMBNAIL).flatten(1).numpy()
+
+
+class PretrainHeads(nn.Module):
+    """MLM (decoder tied to the word table), MRFR (tied to the feature projection when features
+    are precomputed), MRC; ITM is the backbone's own two-way head."""
+
+    def __init__(self, backbone: TargetDependentUniter, num_kinds: int):
+        super().__init__()
+        cfg = backbone.config
+        h = cfg.hidden_size
+        word_dim = cfg.word_embedding_dim or h
+
+        def transform(out: int) -> nn.Sequential:
+            return nn.Sequential(nn.Linear(h, h), nn.GELU(), nn.LayerNorm(h, eps=1e-12),
+                                 nn.Linear(h, out))
+        self.mlm = transform(word_dim)
+        self.mlm_bias = nn.Parameter(torch.zeros(cfg.vocab_size))
+        tied = cfg.region_features == "precomputed"
+        self.mrfr = transform(h if tied else 3 * THUMBNAIL ** 2)
+        self.mrfr_bias = nn.Parameter(torch.zeros(cfg.feature_dim)) if tied else None
+        self.mrc = transform(num_kinds)
+        self.region_mask = nn.Parameter(torch.zeros(cfg.feature_dim))
+
+
+class Pretrainer(nn.Module):
+    def __init__(self, backbone: TargetDependentUniter, num_kinds: int):
+        super().__init__()
+        self.backbone = backbone
+        self.heads = PretrainHeads(backbone, num_kinds)
+
+    def mlm_logits(self, hidden: torch.Tensor) -> torch.Tensor:
+        words = self.backbone.text_embedder.word.weight
+        return self.heads.mlm(hidden) @ words.t() + self.heads.mlm_bias
+
+    def mrfr_prediction(self, hidden: torch.Tensor) -> torch.Tensor:
+        out = self.heads.mrfr(hidden)
+        if self.heads.mrfr_bias is None:
+            return out
+        return out @ self.backbone.image_embedder.feature.weight + self.heads.mrfr_bias
+
+
+def mask_tokens(ids: torch.Tensor, mask: torch.Tensor, prob: float, random_range: range,
+                mask_id: int, rng: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """BERT masking of text pieces other than [CLS]/[SEP]: (input ids, labels with -1 elsewhere).
+    Each sequence gets at least one masked piece; 80 % [MASK], 10 % random, 10 % unchanged."""
+    eligible = mask.clone()
+    eligible[:, 0] = False
+    eligible[torch.arange(len(ids)), mask.sum(1) - 1] = False
+    chosen = (torch.rand(ids.shape, generator=rng) < prob) & eligible
+    for b in range(len(ids)):
+        if not chosen[b].any() and eligible[b].any():
+            options = eligible[b].nonzero()[:, 0]
+            chosen[b, options[torch.randint(len(options), (1,), generator=rng)]] = True
+    labels = torch.where(chosen, ids, torch.full_like(ids, -1))
+    roll = torch.rand(ids.shape, generator=rng)
+    out = ids.clone()
+    out[chosen & (roll < 0.8)] = mask_id
+    random_ids = torch.randint(random_range.start, random_range.stop, ids.shape, generator=rng)
+    swap = chosen & (roll >= 0.8) & (roll < 0.9)
+    out[swap] = random_ids[swap]
+    return out, labels
+
+
+def mask_regions(context_mask: torch.Tensor, prob: float, rng: torch.Generator) -> torch.Tensor:
+    """[B, N] bool: context slots chosen for masked region modelling (at least one each)."""
+    chosen = (torch.rand(context_mask.shape, generator=rng) < prob) & context_mask
+    for b in range(len(chosen)):
+        if not chosen[b].any():
+            options = context_mask[b].nonzero()[:, 0]
+            chosen[b, options[torch.randint(len(options), (1,), generator=rng)]] = True
+    return chosen
+
+
+def pair_batch(corpus: PretrainCorpus, pairs: list[tuple[Pair, str, int]]) -> Batch:
+    """(pair, image key, target region) triples as a batch in which no two sequences share a
+    region, so masking one sequence's region never touches another's."""
+    inputs, locs, targets, contexts = [], [], [], []
+    offset = 0
+    for _, key, target in pairs:
+        regions = corpus.images[key]
+        inputs.append(regions.inputs)
+        locs.append(regions.loc)
+        targets.append(offset + target)
+        contexts.append(range(offset, offset + len(regions.boxes)))
+        offset += len(regions.boxes)
+    ids, text_mask = pad_ids([p.text for p, _, _ in pairs])
+    context_index, context_mask = pad_index(contexts)
+    return Batch(input_ids=ids, text_mask=text_mask, regions=torch.from_numpy(np.concatenate(inputs)),
+                 region_loc=torch.from_numpy(np.concatenate(locs)),
+                 target_index=torch.tensor(targets), context_index=context_index,
+                 context_mask=context_mask)
+
+
+def task_loss(model: Pretrainer, corpus: PretrainCorpus, task: str, chosen: list[Pair],
+              cfg: PretrainConfig, rng: np.random.Generator, gen: torch.Generator) -> torch.Tensor:
+    backbone = model.backbone
+    if task == "itm":
+        triples, labels = [], []
+        for p in chosen:
+            if rng.random() < 0.5:
+                triples.append((p, p.image, p.target))
+                labels.append(1)
+                continue
+            boxes = corpus.images[p.image].boxes
+            far = np.where(iou_matrix(boxes, boxes[p.target][None])[:, 0] < 0.3)[0]
+            if rng.random() < cfg.itm_hard_negatives and len(far):
+                triples.append((p, p.image, int(rng.choice(far))))
+            else:
+                other = corpus.keys[int(rng.integers(len(corpus.keys)))]
+                while other == p.image and len(corpus.keys) > 1:
+                    other = corpus.keys[int(rng.integers(len(corpus.keys)))]
+                triples.append((p, other, int(rng.integers(len(corpus.images[other].boxes)))))
+            labels.append(0)
+        batch = pair_batch(corpus, triples)
+        hidden, key_mask, _ = backbone.encode(batch)
+        t = batch.input_ids.shape[1]
+        logits = backbone.head(hidden, t)
+        target = torch.tensor(labels)
+        distance = ot_distance(hidden[:, :t], hidden[:, t:], batch.text_mask, key_mask[:, t:])
+        sign = torch.where(target == 1, 1.0, -1.0)
+        return F.cross_entropy(logits.float(), target) + cfg.ot_weight * (sign * distance).mean()
+
+    batch = pair_batch(corpus, [(p, p.image, p.target) for p in chosen])
+    if task == "mlm":
+        batch.input_ids, labels = mask_tokens(batch.input_ids, batch.text_mask, cfg.mask_prob,
+                                              corpus.random_ids, corpus.mask_id, gen)
+        hidden, _, _ = backbone.encode(batch)
+        picked = labels >= 0
+        text = hidden[:, :labels.shape[1]]
+        return F.cross_entropy(model.mlm_logits(text[picked]).float(), labels[picked])
+
+    slots = mask_regions(batch.context_mask, cfg.mask_prob, gen)
+    masked_regions = batch.context_index[slots]
+    features = backbone.region_encoder(batch.regions)
+    keep = torch.ones(len(features), 1, dtype=features.dtype)
+    keep[masked_regions] = 0
+    features = features * keep + (1 - keep) * model.heads.region_mask.to(features.dtype)
+    hidden, _, _ = backbone.encode(batch, features=features)
+    t = batch.input_ids.shape[1]
+    at_slots = hidden[:, t + 1:][slots]
+    keys = [p.image for p in chosen]   # pair_batch laid the regions out in this order
+    if task == "mrfr":
+        if backbone.config.region_features == "cnn":
+            target = torch.from_numpy(np.concatenate([corpus.thumbnails[k] for k in keys]))
+        else:
+            target = batch.regions.float()
+        return F.mse_loss(model.mrfr_prediction(at_slots).float(), target[masked_regions])
+    soft = torch.from_numpy(np.concatenate([corpus.soft_labels[k] for k in keys]))
+    return F.kl_div(F.log_softmax(model.heads.mrc(at_slots).float(), -1), soft[masked_regions],
+                    reduction="batchmean")
+
+
+def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig,
+             cfg: PretrainConfig, *, resume: bool = False, progress: bool = True,
+             stop_at: int | None = None) -> dict:
+    from .train import learning_rate, make_optimizer
+    out = Path(out)
+    state_path = out / "latest.pt"
+    if state_path.is_file() and not resume:
+        raise FileExistsError(f"{out} already holds a pretraining run; pass --resume")
+    tokenizer = InstructionTokenizer(max_len=model_config.max_text_len)
+    torch.manual_seed(cfg.seed)
+    corpus = PretrainCorpus(roots, model_config, tokenizer, seed=cfg.data_seed, progress=progress)
+    model = Pretrainer(TargetDependentUniter(model_config), len(corpus.kinds))
+    optimizer = make_optimizer(model, cfg)
+    step = 0
+    if resume:
+        state = torch.load(state_path, weights_only=False)
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        step = state["step"]
+        torch.set_rng_state(state["torch_rng"])
+    out.mkdir(parents=True, exist_ok=True)
+    if not resume:
+        (out / "pretrain_config.json").write_text(json.dumps(
+            {"model": model_config.to_dict(), "pretrain": asdict(cfg),
+             "data": [str(r) for r in roots], "pairs": len(corpus.pairs),
+             "images": len(corpus.images)}, indent=2))
+    names = [t for t in TASKS if cfg.mix.get(t, 0) > 0]
+    weights = np.array([cfg.mix[t] for t in names], float)
+    autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
+    last = min(cfg.steps, stop_at or cfg.steps)
+    losses: dict[str, list[float]] = {t: [] for t in names}
+    bar = tqdm(total=cfg.steps, initial=step, disable=not progress, desc="pretrain")
+    tick = time.perf_counter()
+    while step < last:
+        rng = np.random.default_rng(stable_seed(cfg.seed, "pretrain step", step))
+        gen = torch.Generator().manual_seed(stable_seed(cfg.seed, "masks", step) % 2 ** 63)
+        task = names[int(rng.choice(len(names), p=weights / weights.sum()))]
+        chosen = [corpus.pairs[i] for i in rng.integers(len(corpus.pairs), size=cfg.batch_size)]
+        model.train()
+        for group in optimizer.param_groups:
+            group["lr"] = learning_rate(step, cfg)
+        with autocast:
+            loss = task_loss(model, corpus, task, chosen, cfg, rng, gen)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
+        optimizer.step()
+        step += 1
+        losses[task].append(float(loss.detach()))
+        bar.update(1)
+        if step % cfg.log_every == 0 or step == last:
+            record = {"step": step, "samples_per_s": cfg.log_every * cfg.batch_size /
+                      max(time.perf_counter() - tick, 1e-9)}
+            record.update({f"loss_{t}": float(np.mean(v)) for t, v in losses.items() if v})
+            with open(out / "metrics.jsonl", "a") as f:
+                f.write(json.dumps(record) + "\n")
+            bar.set_postfix({k[5:]: f"{v:.3f}" for k, v in record.items() if k.startswith("loss")})
+            losses = {t: [] for t in names}
+            tick = time.perf_counter()
+        if step % cfg.save_every == 0 or step == last:
+            save_checkpoint(out / "backbone", model.backbone, tokenizer,
+                            extra={"pretrain_step": step, "pretrain_config": asdict(cfg)})
+            tmp = out / "latest.pt.tmp"
+            torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                        "step": step, "torch_rng": torch.get_rng_state()}, tmp)
+            tmp.replace(state_path)
+    bar.close()
+    return {"steps": step, "pairs": len(corpus.pairs), "backbone": str(out / "backbone")}

@@ -1,0 +1,105 @@
+"""Pretraining: IPOT's plan, the masking rates, and every task's loss on a tiny corpus."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from core_model import make_config
+from core_model.ipot import cosine_cost, ipot, ot_distance
+from core_model.pretrain import PretrainConfig, mask_regions, mask_tokens, pretrain
+from core_model.train import TrainConfig, initial_model
+
+from .test_train import MICRO
+from .toydata import make_toy_dataset
+
+
+def test_ipot_plan_has_uniform_marginals_on_valid_entries():
+    g = torch.Generator().manual_seed(0)
+    text, regions = torch.randn(3, 7, 16, generator=g), torch.randn(3, 5, 16, generator=g)
+    text_mask = torch.tensor([[1] * 7, [1] * 4 + [0] * 3, [1] * 6 + [0]], dtype=torch.bool)
+    region_mask = torch.tensor([[1] * 5, [1] * 3 + [0] * 2, [1] * 4 + [0]], dtype=torch.bool)
+    plan = ipot(cosine_cost(text, regions), text_mask, region_mask)
+    for b in range(3):
+        m, n = int(text_mask[b].sum()), int(region_mask[b].sum())
+        torch.testing.assert_close(plan[b].sum(1)[:m], torch.full((m,), 1 / m), atol=1e-3, rtol=0)
+        torch.testing.assert_close(plan[b].sum(0)[:n], torch.full((n,), 1 / n), atol=1e-4, rtol=0)
+        assert (plan[b, m:] == 0).all() and (plan[b, :, n:] == 0).all()
+        assert plan[b].sum() == pytest.approx(1.0, abs=1e-3)
+
+
+def test_ot_distance_is_non_negative_and_smaller_for_matched_pairs():
+    g = torch.Generator().manual_seed(1)
+    regions = torch.randn(8, 6, 32, generator=g)
+    matched = regions[:, torch.tensor([0, 1, 2, 3, 4, 5, 0, 2])] + 0.1 * torch.randn(8, 8, 32,
+                                                                                   generator=g)
+    shuffled = matched[torch.roll(torch.arange(8), 1)]
+    tm, rm = torch.ones(8, 8, dtype=torch.bool), torch.ones(8, 6, dtype=torch.bool)
+    d_matched = ot_distance(matched, regions, tm, rm)
+    d_shuffled = ot_distance(shuffled, regions, tm, rm)
+    assert (d_matched >= 0).all() and (d_shuffled >= 0).all()
+    assert (d_matched < d_shuffled).all()
+
+
+def test_ot_distance_gradient_flows_through_the_cost_only():
+    text = torch.randn(2, 4, 8, requires_grad=True)
+    regions = torch.randn(2, 3, 8)
+    ot_distance(text, regions, torch.ones(2, 4, dtype=torch.bool),
+                torch.ones(2, 3, dtype=torch.bool)).sum().backward()
+    assert text.grad is not None and torch.isfinite(text.grad).all()
+
+
+def test_mlm_masking_rates():
+    g = torch.Generator().manual_seed(0)
+    ids = torch.randint(2000, 3000, (400, 30), generator=g)
+    ids[:, 0], ids[:, -1] = 101, 102
+    mask = torch.ones_like(ids, dtype=torch.bool)
+    out, labels = mask_tokens(ids, mask, 0.15, range(999, 30522), 103, g)
+    chosen = labels >= 0
+    assert not chosen[:, 0].any() and not chosen[:, -1].any()
+    assert chosen.float().sum() / (400 * 28) == pytest.approx(0.15, abs=0.01)
+    assert (out[chosen] == 103).float().mean() == pytest.approx(0.8, abs=0.03)
+    assert (out[chosen] == ids[chosen]).float().mean() == pytest.approx(0.1, abs=0.03)
+    assert torch.equal(out[~chosen], ids[~chosen])
+    short = torch.tensor([[101, 2000, 102, 0]])
+    _, short_labels = mask_tokens(short, short > 0, 0.0, range(999, 30522), 103, g)
+    assert short_labels.tolist() == [[-1, 2000, -1, -1]]  # at least one piece, never padding
+
+
+def test_region_masking_rate_and_at_least_one():
+    g = torch.Generator().manual_seed(0)
+    mask = torch.ones(500, 20, dtype=torch.bool)
+    mask[:, 15:] = False
+    chosen = mask_regions(mask, 0.15, g)
+    assert not chosen[:, 15:].any() and chosen.any(1).all()
+    assert chosen.float().sum() / mask.sum() == pytest.approx(0.15, abs=0.02)
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory):
+    return make_toy_dataset(tmp_path_factory.mktemp("corpus"), images=(16, 2, 2), seed=5)
+
+
+@pytest.mark.parametrize("task", ["itm", "mlm", "mrfr", "mrc"])
+def test_each_pretraining_loss_is_finite_and_falls(corpus, tmp_path, task):
+    cfg = PretrainConfig(steps=60, batch_size=16, lr=2e-3, warmup=0.1, log_every=10,
+                         mix={task: 1}, precision="fp32", save_every=60)
+    pretrain([corpus], tmp_path / "run", make_config("demo", **MICRO), cfg, progress=False)
+    losses = [json.loads(line)[f"loss_{task}"]
+              for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert all(np.isfinite(losses))
+    assert np.mean(losses[-2:]) < losses[0], losses
+
+
+def test_fine_tuning_starts_from_the_pretrained_backbone(corpus, tmp_path):
+    cfg = PretrainConfig(steps=4, batch_size=8, precision="fp32", log_every=2, save_every=4)
+    pretrain([corpus], tmp_path / "pre", make_config("demo", **MICRO), cfg, progress=False)
+    from core_model.checkpoint import load_checkpoint
+    backbone, _, _ = load_checkpoint(tmp_path / "pre" / "backbone")
+    from core_model.tokenizer import InstructionTokenizer
+    model = initial_model(make_config("demo", **MICRO), TrainConfig(init=str(tmp_path / "pre")),
+                          InstructionTokenizer())
+    assert torch.equal(model.classifier.weight, backbone.classifier.weight)  # the ITM head
+    with pytest.raises(FileExistsError, match="--resume"):
+        pretrain([corpus], tmp_path / "pre", make_config("demo", **MICRO), cfg, progress=False)
