@@ -21,7 +21,7 @@ import viser
 from core_model import InstructionTokenizer, Scene, Scorer, TargetDependentUniter, make_config
 from core_model.scene import load_image
 from viewer.app import InteractivePage, StartScene
-from viewer.regions import EXAMPLE_IMAGE, propose_regions
+from viewer.regions import EXAMPLE_IMAGE, EXAMPLE_REGIONS, load_regions
 
 WORDS = ["grab", "pick up", "move", "bring me", "take"]
 OBJECTS = ["the red bottle", "the blue can", "the white box", "the small yellow cup",
@@ -42,29 +42,31 @@ def free_port() -> int:
 
 
 def time_page(server: viser.ViserServer, scorer: Scorer, scene: Scene, texts: list[str]
-              ) -> tuple[np.ndarray, list[np.ndarray]]:
+              ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """(ms per set_instruction, ms of it spent in Scorer.score, probabilities per text)."""
     page = InteractivePage(server.gui, server.scene, scorer, StartScene(scene, "bench", texts),
                            scoring_lock=threading.Lock())
+    scoring: list[float] = []
+    score = scorer.score
+
+    def timed_score(*a, **kw):
+        t0 = time.perf_counter()
+        out = score(*a, **kw)
+        scoring.append(1000 * (time.perf_counter() - t0))
+        return out
+
+    scorer.score = timed_score
     for text in texts[:3]:                      # warm-up
         page.set_instruction(text)
+    scoring.clear()
     times, probs = [], []
     for text in texts:
         t0 = time.perf_counter()
         page.set_instruction(text)
         times.append(1000 * (time.perf_counter() - t0))
         probs.append(page.session.result.probs.copy())
-    return np.array(times), probs
-
-
-def score_only(scorer: Scorer, scene: Scene, texts: list[str]) -> np.ndarray:
-    prepared = scorer.prepare(scene)
-    scorer.score(prepared, texts[0], attention=True)
-    out = []
-    for text in texts:
-        t0 = time.perf_counter()
-        scorer.score(prepared, text, attention=True)
-        out.append(1000 * (time.perf_counter() - t0))
-    return np.array(out)
+    del scorer.score
+    return np.array(times), np.array(scoring), probs
 
 
 def report(name: str, times: np.ndarray, score: np.ndarray) -> None:
@@ -79,9 +81,9 @@ def main() -> None:
     args = ap.parse_args()
     texts = instructions(args.repeats)
     tokenizer = InstructionTokenizer()
-    image = load_image(EXAMPLE_IMAGE)
-    boxes = propose_regions(image)
-    assert len(boxes) >= args.regions, f"only {len(boxes)} proposals"
+    image = load_image(EXAMPLE_IMAGE)           # the bundled example scene and its regions
+    boxes = load_regions(EXAMPLE_REGIONS).boxes
+    assert len(boxes) >= args.regions, f"the example has only {len(boxes)} regions"
     boxes = boxes[:args.regions]
     rng = np.random.default_rng(0)
     features = rng.normal(size=(args.regions, 2048)).astype(np.float32)
@@ -95,8 +97,8 @@ def main() -> None:
         torch.manual_seed(0)
         demo = Scorer(TargetDependentUniter(make_config("demo")), tokenizer)
         scene = Scene(boxes=boxes, image=image)
-        times, _ = time_page(server, demo, scene, texts)
-        report("demo (256/4/2, CNN crops), fp32", times, score_only(demo, scene, texts))
+        times, scoring, _ = time_page(server, demo, scene, texts)
+        report("demo (256/4/2, CNN crops), fp32", times, scoring)
 
         torch.manual_seed(0)
         paper_model = TargetDependentUniter(make_config("paper"))
@@ -108,10 +110,10 @@ def main() -> None:
             if dtype != torch.float32:
                 model.load_state_dict(paper_model.state_dict())
             scorer = Scorer(model, tokenizer, dtype=dtype)
-            times, probs = time_page(server, scorer, scene, texts)
+            times, scoring, probs = time_page(server, scorer, scene, texts)
             results[dtype] = np.stack(probs)
             report(f"paper (768/12/2, 2048-d features), {str(dtype).split('.')[1]}", times,
-                   score_only(scorer, scene, texts))
+                   scoring)
         diff = np.abs(results[torch.float32] - results[torch.bfloat16]).max()
         print(f"\nmax |p(bf16) - p(fp32)| over {args.repeats} instructions x {args.regions} "
               f"regions (random weights): {diff:.4f}")

@@ -97,7 +97,8 @@ def test_display_scales_big_images_and_maps_clicks_back():
     assert max(d.width, d.height) == render.DISPLAY_MAX_SIDE
     assert d.to_image(d.width / 2, d.height / 2) == pytest.approx((2000, 1500), abs=3)
     assert d.to_image(d.width + 5, 10) is None          # on the legend
-    assert render.Display.fit(300, 200).scale == 1.0
+    assert render.Display.fit(300, 200).scale == render.MAX_UPSCALE      # small: enlarged
+    assert render.Display.fit(800, 600).width == render.DISPLAY_MAX_SIDE
 
 
 def test_tint_darkens_unattended_pixels_and_keeps_attended_ones_bright():
@@ -286,6 +287,8 @@ def test_page_shows_oov_pieces_and_empty_instruction_errors(server, scorer):
     page.set_instruction("grab the rectangle box")
     assert "tdu-split" in page.instruction.pieces.content
     assert "rec ##tangle" in page.instruction.pieces.content
+    page.set_instruction("grab the 🍾 now")
+    assert "tdu-unk" in page.instruction.pieces.content and "[UNK]" in page.instruction.pieces.content
     page.set_instruction("")
     assert "tdu-error" in page.instruction.pieces.content
     assert all("p=-" in r.label for r in page.table.rows)
@@ -309,7 +312,22 @@ def test_bad_uploads_leave_the_scene_and_say_why(server, scorer, tmp_path):
     assert page.session.result is not None
 
 
-def test_the_app_refuses_a_taken_port_and_the_share_tunnel(scorer):
+def test_a_file_name_cannot_make_the_server_read_a_local_file(server, scorer, tmp_path):
+    secret = tmp_path / "secret.png"
+    cv2.imwrite(str(secret), np.full((8, 8, 3), 7, np.uint8))
+    ok, png = cv2.imencode(".png", np.zeros((40, 40, 3), np.uint8))
+    page = make_page(server, scorer)
+    name = f"![x]({secret})<img src=x onerror=alert(1)>.png"
+    assert not page.load_upload(name, b"junk")
+    assert "data:image" not in page.upload_status.content
+    assert "&lt;img src=x" in page.upload_status.content
+    assert page.load_upload(name, png.tobytes())
+    for shown in (page.upload_status.content, page.status.content):
+        assert "data:image" not in shown and "<img" not in shown
+        assert "&lt;img src=x" in shown
+
+
+def test_the_app_refuses_a_taken_port_the_share_tunnel_and_paths_outside_its_page(scorer):
     port = free_port()
     start = StartScene(small_scene(), "s", ["grab it"])
     app = ViewerApp(scorer, start, port=port)
@@ -320,6 +338,13 @@ def test_the_app_refuses_a_taken_port_and_the_share_tunnel(scorer):
         assert viser._messages.ShareUrlRequest not in handlers
         with pytest.raises(PortTaken, match=f"port {port} is in use"):
             ViewerApp(scorer, start, port=port)
+        import http.client
+        for path, status in [("/", 200), ("/../../../../etc/passwd", 404),
+                             ("/%2e%2e/%2e%2e/%2e%2e/etc/passwd", 404), ("//etc/passwd", 404)]:
+            conn = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+            conn.request("GET", path)
+            assert conn.getresponse().status == status, path
+            conn.close()
     finally:
         app.stop()
 

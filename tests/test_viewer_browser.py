@@ -146,7 +146,7 @@ def test_page_agrees_with_the_scorer(browser, app, scorer, tmp_path):
     x, y = screen_point(page, tab, target)
     page.mouse.click(x, y)
     assert wait_for(lambda: tab.session.selected == target), tab.session.selected
-    assert wait_for(lambda: f"selected **region {target}**" in tab.status.content)
+    assert wait_for(lambda: f"selected <b>region {target}</b>" in page.content())
 
     # a bad upload gets a message in the page, and the page keeps working
     bad = tmp_path / "notes.png"

@@ -21,7 +21,7 @@ from core_model.tokenizer import TokenizerError
 
 from .regions import propose_regions
 from .state import Session
-from .views import AttentionPanel, CandidateTable, ImageView, InstructionBox
+from .views import AttentionPanel, CandidateTable, ImageView, InstructionBox, esc, text_html
 
 DEBOUNCE_S = 0.15              # viser sends every keystroke; score once typing pauses
 MAX_UPLOAD_BYTES = 20_000_000
@@ -94,7 +94,7 @@ class InteractivePage:
                                             self.session.options, self._attention_changed)
         side.dock_left()
         side.set_width(430)
-        self.status = gui.add_markdown("")
+        self.status = gui.add_html("")
         self.debounce = Debouncer(DEBOUNCE_S, self.set_instruction)
         with gui.add_folder("Instruction"):
             self.instruction = InstructionBox(gui, start.examples, self.debounce)
@@ -111,7 +111,7 @@ class InteractivePage:
                                                 f"{MAX_UPLOAD_BYTES // 1_000_000} MB and "
                                                 f"{MAX_UPLOAD_PIXELS // 1_000_000} MP; "
                                                 f"regions are proposed anew")
-            self.upload_status = gui.add_markdown("")
+            self.upload_status = gui.add_html("")
             self.upload.on_upload(lambda _: self.load_upload(self.upload.value.name,
                                                              self.upload.value.content))
         self.set_instruction(self.instruction.text.value)
@@ -161,12 +161,12 @@ class InteractivePage:
                 self.session.load(Scene(boxes=propose_regions(image), image=image), name,
                                   self.session.loaded.examples)
             except (SceneError, BoxError) as exc:
-                self.upload_status.content = f"**Upload refused:** {exc}"
+                self.upload_status.content = text_html(f"<b>Upload refused:</b> {esc(exc)}")
                 self.notify("Upload refused", str(exc))
                 return False
-            self.upload_status.content = (f"Showing **{name}** ({image.shape[1]} x "
-                                          f"{image.shape[0]}), {len(self.session.loaded.scene)} "
-                                          f"proposed regions.")
+            self.upload_status.content = text_html(
+                f"Showing <b>{esc(name)}</b> ({image.shape[1]} x {image.shape[0]}), "
+                f"{len(self.session.loaded.scene)} proposed regions.")
             self.set_instruction(self.instruction.text.value)
             self._fit_camera()
             return True
@@ -197,15 +197,16 @@ class InteractivePage:
 
     def _show_status(self) -> None:
         s, ld = self.session, self.session.loaded
-        line = f"**{ld.name}**: {len(ld.scene)} regions"
+        line = f"<b>{esc(ld.name)}</b>: {len(ld.scene)} regions"
         if s.result is not None:
             best = s.result.best
-            line += f"; best **region {best}** p={s.result.probs[best]:.4f}"
+            line += f"; best <b>region {best}</b> p={s.result.probs[best]:.4f}"
             if s.selected != best:
-                line += f"; selected **region {s.selected}** p={s.result.probs[s.selected]:.4f}"
+                line += (f"; selected <b>region {s.selected}</b> "
+                         f"p={s.result.probs[s.selected]:.4f}")
         if self.last_ms is not None:
-            line += f"  \n_scored and drawn in {self.last_ms:.0f} ms_"
-        self.status.content = line
+            line += f"<br><i>scored and drawn in {self.last_ms:.0f} ms</i>"
+        self.status.content = text_html(line)
 
 
 class ViewerApp:

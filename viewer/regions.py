@@ -66,6 +66,34 @@ def load_regions(path: str | Path) -> Regions:
     return Regions(boxes=boxes, features=features, instructions=instructions)
 
 
+def write_regions(path: str | Path, boxes: np.ndarray, instructions: list[str] = ()) -> Path:
+    """A regions file the viewer (and load_regions) reads back."""
+    path = Path(path)
+    rows = ",\n  ".join(json.dumps(b) for b in np.round(np.asarray(boxes, float), 1).tolist())
+    path.write_text(f'{{"boxes": [\n  {rows}],\n "instructions": '
+                    f'{json.dumps(list(instructions), indent=2)}}}\n')
+    return path
+
+
+def generated_scene(out: str | Path, seed: int = 0, max_instructions: int = 8
+                    ) -> tuple[Path, Path]:
+    """Draw one synthetic tabletop image with core_model.synth into `out` (PFN-PIC layout) and
+    write `out`/regions.json next to it: the simulated detector's boxes (what training and
+    evaluation score) and the image's instructions. Returns (image, regions file)."""
+    from core_model.dataset import detect_regions
+    from core_model.pfnpic import load_split
+    from core_model.synth import generate
+
+    out = Path(out)
+    generate("tabletop", out, images=1, seed=seed, fractions=(1.0, 0.0, 0.0), overwrite=True,
+             progress=False)
+    record = load_split(out, "train").records[0]
+    boxes, _, _ = detect_regions(record, seed=seed)
+    instructions = [text for obj in record.objects for text in obj.instructions[:1]]
+    return record.image_path, write_regions(out / "regions.json", boxes,
+                                            instructions[:max_instructions])
+
+
 def _load_features(path: Path, n: int) -> np.ndarray:
     try:
         with np.load(path, allow_pickle=False) as npz:

@@ -13,6 +13,7 @@ import numpy as np
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 DISPLAY_MAX_SIDE = 1024   # the page never needs more; keeps JPEG updates a few ms
+MAX_UPSCALE = 2.0
 LEGEND_WIDTH = 90         # at a 600 px high image; legends scale with the image
 
 
@@ -40,7 +41,8 @@ def ascii_text(text: str) -> str:
 
 @dataclass(frozen=True)
 class Display:
-    """How an image is shown: scaled to fit DISPLAY_MAX_SIDE, legend strip(s) to its right."""
+    """How an image is shown: scaled to DISPLAY_MAX_SIDE (small ones at most MAX_UPSCALE
+    times, so box tags stay legible), legend strips to its right."""
 
     scale: float          # display pixels per image pixel
     width: int            # of the scaled image (the canvas is wider by the legends)
@@ -48,7 +50,7 @@ class Display:
 
     @classmethod
     def fit(cls, width: int, height: int, max_side: int = DISPLAY_MAX_SIDE) -> Display:
-        scale = min(1.0, max_side / max(width, height))
+        scale = min(MAX_UPSCALE, max_side / max(width, height))
         return cls(scale, max(1, round(width * scale)), max(1, round(height * scale)))
 
     def to_image(self, x: float, y: float) -> tuple[float, float] | None:
@@ -61,7 +63,8 @@ class Display:
 def scaled_image(image: np.ndarray, display: Display) -> np.ndarray:
     if display.scale == 1.0:
         return image.copy()
-    return cv2.resize(image, (display.width, display.height), interpolation=cv2.INTER_AREA)
+    interpolation = cv2.INTER_AREA if display.scale < 1 else cv2.INTER_LINEAR
+    return cv2.resize(image, (display.width, display.height), interpolation=interpolation)
 
 
 def tint_regions(image: np.ndarray, boxes: np.ndarray, weights: np.ndarray) -> np.ndarray:

@@ -148,6 +148,16 @@ def pieces_html(encoding: Encoding) -> str:
             f'</div>')
 
 
+def esc(text: object) -> str:
+    """Browser-supplied text (file names, instructions) only ever reaches the page escaped, and
+    never through markdown: viser inlines any local image a markdown ![](path) names."""
+    return html.escape(str(text))
+
+
+def text_html(inner: str) -> str:
+    return f'<div style="font-size:0.85em;margin:2px 0">{inner}</div>'
+
+
 def error_html(message: str) -> str:
     return (f'<div class="tdu-error" style="color:#b00;font-size:0.85em">'
             f'{html.escape(message)}</div>')
@@ -179,7 +189,7 @@ class AttentionPanel:
         self.head = gui.add_dropdown("Head", [HEADS_MEAN] + [f"head {i}" for i in range(num_heads)])
         self.word = gui.add_dropdown("Word", [NO_WORD],
                                      hint="tint the boxes by how much this piece attends to them")
-        self.caption = gui.add_markdown("")
+        self.caption = gui.add_html("")
         self.matrix = gui.add_image(np.full((8, 8, 3), 255, np.uint8), label="attention matrix "
                                     "(rows attend to columns)", format="png")
         self.target_words = gui.add_html("")
@@ -210,14 +220,15 @@ class AttentionPanel:
 
     def show(self, result: ScoreResult | None, candidate: int | None) -> None:
         if result is None or candidate is None:
-            self.caption.content = "_No scores yet: type an instruction._"
+            self.caption.content = text_html("<i>No scores yet: type an instruction.</i>")
             self.target_words.content = self.word_regions.content = ""
             return
         views = attention_views(result, candidate, self.options)
         layout, pieces = result.layout, result.encoding.pieces
-        how = f"layer **{self.options.layer}**, head **{self.options.head}**"
-        self.caption.content = (f"Candidate **region {candidate}** (p={result.probs[candidate]:.4f})"
-                                f" as the target; {how}. Bars are scaled to their max.")
+        self.caption.content = text_html(
+            f"Candidate <b>region {candidate}</b> (p={result.probs[candidate]:.4f}) as the "
+            f"target; layer <b>{self.options.layer}</b>, head <b>{self.options.head}</b>. "
+            f"Bars are scaled to their max.")
         self.target_words.content = bars_html(
             [f"{i}: {p}" for i, p in enumerate(pieces)], views.target_words, "tdu-r2w",
             f"region {candidate} ([TARGET]) &rarr; word pieces")
