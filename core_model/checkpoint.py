@@ -12,6 +12,7 @@ from typing import Any
 
 import torch
 
+from .architectures import build_model
 from .config import ModelConfig
 from .model import TargetDependentUniter
 from .tokenizer import InstructionTokenizer, TokenizerError
@@ -114,7 +115,7 @@ def load_checkpoint(folder: str | Path, tokenizer: InstructionTokenizer | None =
     except (SafetensorError, OSError, ValueError) as exc:
         raise CheckpointError(f"{weights} cannot be read ({exc}); the file may be truncated or "
                               f"not a safetensors file") from exc
-    model = TargetDependentUniter(config)
+    model = build_model(config)
     expected = model.state_dict()
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))

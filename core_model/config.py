@@ -31,6 +31,8 @@ class ModelConfig:
     cnn_channels: list[int] = field(default_factory=lambda: [32, 64, 128, 128])
     share_target_embedder: bool = True    # the target uses the context embedder's weights
     image_combine_projection: bool = True  # projection after feature + location are combined
+    # which network: Target-dependent UNITER or one of Table II's comparisons
+    architecture: str = "td-uniter"       # "td-uniter", "late-fusion" or "mtcm"
     # head
     head_source: str = "cls"              # "cls": pooled [CLS]; "target": the target token
     num_labels: int = 2
@@ -42,6 +44,9 @@ class ModelConfig:
         if self.region_features not in ("precomputed", "cnn"):
             raise ValueError(f"region_features must be 'precomputed' or 'cnn', "
                              f"not {self.region_features!r}")
+        if self.architecture not in ("td-uniter", "late-fusion", "mtcm"):
+            raise ValueError(f"architecture must be td-uniter, late-fusion or mtcm, not "
+                             f"{self.architecture!r}")
         if self.head_source not in ("cls", "target"):
             raise ValueError(f"head_source must be 'cls' or 'target', not {self.head_source!r}")
         if self.max_text_len > self.max_positions:

@@ -95,6 +95,9 @@ class Scorer:
               attention: bool = False) -> ScoreResult:
         """Every region as the target candidate, all in one forward pass (chunked by
         `max_batch` only for very large scenes)."""
+        if attention and self.config.architecture != "td-uniter":
+            raise ValueError(f"attention maps over [text; target; context] exist for td-uniter "
+                             f"models only; this checkpoint is {self.config.architecture}")
         prepared = scene if isinstance(scene, PreparedScene) else self.prepare(scene)
         encoding = (instruction if isinstance(instruction, Encoding)
                     else self.tokenizer.encode(instruction, self.config.max_text_len))

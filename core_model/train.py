@@ -21,6 +21,7 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
+from .architectures import build_model
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .config import ModelConfig
 from .dataset import MLUFIDataset, training_order
@@ -114,7 +115,7 @@ def distributed() -> tuple[int, int]:
 def initial_model(model_config: ModelConfig, cfg: TrainConfig,
                   tokenizer: InstructionTokenizer) -> TargetDependentUniter:
     torch.manual_seed(cfg.seed)
-    model = TargetDependentUniter(model_config)
+    model = build_model(model_config)
     if cfg.init:
         init_from(model, cfg.init, tokenizer)
     return model
