@@ -14,6 +14,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("core_model.cli_train", "fine-tune with the paper's recipe (Table I)"),
     "eval": ("core_model.cli_eval", "accuracy, confusion matrix, accuracy by instruction kind"),
     "pretrain": ("core_model.cli_pretrain", "UNITER pretraining: MLM, MRM, ITM + OT alignment"),
+    "experiment": ("core_model.cli_experiment", "Table II: baselines and ablations, several seeds"),
 }
 
 

@@ -1,0 +1,42 @@
+"""`tdu experiment table2`: every method of Table II on both domains, several seeds."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from .experiment import METHODS, ExperimentConfig, run_table2
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    d = ExperimentConfig()
+    p.add_argument("name", choices=["table2"])
+    p.add_argument("--domains", default=",".join(d.domains))
+    p.add_argument("--seeds", type=int, default=d.seeds)
+    p.add_argument("--config", default=d.config)
+    p.add_argument("--methods", default=",".join(d.methods),
+                   help=f"subset of {', '.join(METHODS)}")
+    p.add_argument("--steps", type=int, default=d.steps)
+    p.add_argument("--pretrain-steps", type=int, default=d.pretrain_steps)
+    p.add_argument("--eval-every", type=int, default=d.eval_every)
+    p.add_argument("--data-root", type=Path, default=d.data_root)
+    p.add_argument("--out", type=Path, default=d.out)
+    p.add_argument("--report", type=Path, default=d.report)
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run(args: argparse.Namespace) -> int:
+    methods = tuple(args.methods.split(","))
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise SystemExit(f"unknown method(s) {unknown}; choose from {', '.join(METHODS)}")
+    cfg = replace(ExperimentConfig(), domains=tuple(args.domains.split(",")), seeds=args.seeds,
+                  config=args.config, methods=methods, steps=args.steps,
+                  pretrain_steps=args.pretrain_steps, eval_every=args.eval_every,
+                  data_root=args.data_root, out=args.out, report=args.report)
+    command = "tdu " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    print(f"wrote {run_table2(cfg, command, progress=not args.no_progress)}")
+    return 0
