@@ -18,7 +18,7 @@ from core_model.checkpoint import save_checkpoint
 from core_model.scene import SceneError, load_image
 from core_model.tokenizer import EmptyInstructionError
 from viewer import render
-from viewer.app import InteractivePage, PortTaken, StartScene, ViewerApp
+from viewer.app import Debouncer, InteractivePage, PortTaken, StartScene, ViewerApp
 from viewer.regions import load_regions, propose_regions, scene_from_files
 from viewer.state import Session, ViewOptions, attention_views, candidate_at
 
@@ -244,6 +244,20 @@ def test_canvas_size_does_not_change_when_a_word_is_picked(scorer):
     session.options.word = 1
     tinted = session.canvas()
     assert plain.shape == tinted.shape and not np.array_equal(plain, tinted)
+
+
+def test_debouncer_scores_only_the_last_of_a_burst_of_keystrokes():
+    calls, done = [], __import__("threading").Event()
+    debounce = Debouncer(0.05, lambda text: (calls.append(text), done.set()))
+    for text in ["g", "gr", "gra", "grab"]:
+        debounce(text)
+    assert done.wait(10)
+    debounce.cancel()
+    assert calls == ["grab"]
+    done.clear()
+    debounce("grab it")
+    debounce.cancel()            # a closed tab: the pending call never runs
+    assert not done.wait(0.3) and calls == ["grab"]
 
 
 # --- the page's handlers, on a real viser server (no browser) -------------------------------

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core_model import Scene, Scorer, ScoreResult
+from core_model import PreparedScene, Scene, Scorer, ScoreResult
 from core_model.attention import Head, Layer, select
 
 from . import render
@@ -32,7 +32,7 @@ class LoadedScene:
 
     scene: Scene
     name: str
-    prepared: object
+    prepared: PreparedScene
     display: render.Display
     picture: np.ndarray             # the image at display size
     boxes: np.ndarray               # boxes in display pixels
@@ -66,6 +66,8 @@ def candidate_at(boxes: np.ndarray, x: float, y: float) -> int | None:
 
 
 class Session:
+    """What one tab shows; the page (app.py) serialises calls with its own lock."""
+
     def __init__(self, scorer: Scorer, scoring_lock: threading.Lock | None = None):
         self.scorer = scorer
         self.scoring_lock = scoring_lock or threading.Lock()  # shared: one forward at a time

@@ -22,6 +22,13 @@ from .state import ViewOptions, attention_views
 IMAGE_HEIGHT = 3.0   # world units of the image mesh; its width follows the aspect ratio
 LAYERS_MEAN, LAYERS_ROLLOUT, HEADS_MEAN, NO_WORD = "mean over layers", "rollout", \
     "mean over heads", "(none)"
+BLANK = np.full((8, 8, 3), 255, np.uint8)
+
+
+def esc(text: object) -> str:
+    """Browser-supplied text (file names, instructions) only ever reaches the page escaped, and
+    never through markdown: viser inlines any local image a markdown ![](path) names."""
+    return html.escape(str(text))
 
 
 class ImageView:
@@ -116,9 +123,6 @@ class InstructionBox:
             if self.examples.value in examples:
                 self.text.value = self.examples.value   # fires text.on_update: rescore
 
-    def set_examples(self, examples: list[str]) -> None:
-        self.examples.options = ["(pick an example)"] + examples
-
     def show(self, encoding: Encoding | None, error: str | None = None) -> None:
         self.pieces.content = error_html(error) if error else pieces_html(encoding)
 
@@ -130,28 +134,20 @@ def pieces_html(encoding: Encoding) -> str:
         style = {"unk": "background:#ffd0d0;border-bottom:2px solid #d00",
                  "split": "background:#fff0c0;border-bottom:2px dashed #c80",
                  "ok": "background:#eef"}[kind]
-        title = html.escape(f"{word.text} -> {' '.join(word.pieces)}")
-        inner = "&#8203;".join(html.escape(p) for p in word.pieces)   # zero-width break
+        title = esc(f"{word.text} -> {' '.join(word.pieces)}")
         spans.append(f'<span class="tdu-word tdu-{kind}" title="{title}" style="{style};'
                      f'padding:1px 3px;margin:1px;border-radius:3px;display:inline-block">'
-                     f'{" ".join(html.escape(p) for p in word.pieces) if word.split else inner}'
-                     f'</span>')
+                     f'{esc(" ".join(word.pieces))}</span>')
     notes = []
     oov = encoding.oov_words
     if oov:
         notes.append("OOV: " + ", ".join(
-            f"<b>{html.escape(w.text)}</b> &rarr; {html.escape(' '.join(w.pieces))}" for w in oov))
+            f"<b>{esc(w.text)}</b> &rarr; {esc(' '.join(w.pieces))}" for w in oov))
     if encoding.truncated:
         notes.append(f"truncated from {encoding.original_length} to {len(encoding)} pieces")
     return (f'<div style="font-size:0.85em">{" ".join(spans)}'
             f'<div class="tdu-oov" style="color:#a50;margin-top:4px">{"<br>".join(notes)}</div>'
             f'</div>')
-
-
-def esc(text: object) -> str:
-    """Browser-supplied text (file names, instructions) only ever reaches the page escaped, and
-    never through markdown: viser inlines any local image a markdown ![](path) names."""
-    return html.escape(str(text))
 
 
 def text_html(inner: str) -> str:
@@ -160,18 +156,17 @@ def text_html(inner: str) -> str:
 
 def error_html(message: str) -> str:
     return (f'<div class="tdu-error" style="color:#b00;font-size:0.85em">'
-            f'{html.escape(message)}</div>')
+            f'{esc(message)}</div>')
 
 
 def bars_html(labels: list[str], values: np.ndarray, css: str, title: str) -> str:
     """Labelled horizontal bars with the number printed (4 decimals), widths scaled to max."""
     top = float(np.max(values)) if len(values) and np.max(values) > 0 else 1.0
     rows = "".join(
-        f'<tr data-index="{i}"><td style="white-space:nowrap;padding-right:4px">'
-        f'{html.escape(lab)}</td><td style="width:100%"><div style="background:#5a7;height:9px;'
+        f'<tr><td style="white-space:nowrap;padding-right:4px">{esc(lab)}</td><td style="width:100%"><div style="background:#5a7;height:9px;'
         f'width:{100 * float(v) / top:.1f}%"></div></td><td class="v" style="font-family:'
         f'monospace;padding-left:4px">{float(v):.4f}</td></tr>'
-        for i, (lab, v) in enumerate(zip(labels, values, strict=True)))
+        for lab, v in zip(labels, values, strict=True))
     return (f'<div style="font-size:0.8em"><div style="margin:2px 0">{title}</div>'
             f'<table class="{css}" style="width:100%;border-collapse:collapse">{rows}</table>'
             f'</div>')
@@ -190,8 +185,8 @@ class AttentionPanel:
         self.word = gui.add_dropdown("Word", [NO_WORD],
                                      hint="tint the boxes by how much this piece attends to them")
         self.caption = gui.add_html("")
-        self.matrix = gui.add_image(np.full((8, 8, 3), 255, np.uint8), label="attention matrix "
-                                    "(rows attend to columns)", format="png")
+        self.matrix = gui.add_image(BLANK, label="attention matrix (rows attend to columns)",
+                                    format="png")
         self.target_words = gui.add_html("")
         self.word_regions = gui.add_html("")
         self.quiet = False      # set while the server itself changes a dropdown
@@ -222,6 +217,7 @@ class AttentionPanel:
         if result is None or candidate is None:
             self.caption.content = text_html("<i>No scores yet: type an instruction.</i>")
             self.target_words.content = self.word_regions.content = ""
+            self.matrix.image = BLANK
             return
         views = attention_views(result, candidate, self.options)
         layout, pieces = result.layout, result.encoding.pieces
@@ -239,7 +235,7 @@ class AttentionPanel:
             w = self.options.word
             self.word_regions.content = bars_html(
                 [f"region {k}" for k in range(layout.num_regions)], views.word_regions,
-                "tdu-w2r", f"{html.escape(pieces[w])} (piece {w}) &rarr; regions")
+                "tdu-w2r", f"{esc(pieces[w])} (piece {w}) &rarr; regions")
         blocks = (layout.text_len, layout.text_len + 1)
         self.matrix.image = render.heatmap(views.matrix, result.labels, result.labels,
                                            blocks=blocks,
