@@ -19,9 +19,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     check.add_argument("--seed", type=int, default=0, help="seed of that hold-out (default: 0)")
     check.add_argument("--decode", action="store_true",
                        help="decode every image, not only its header (slower)")
+    merge = sub.add_parser("merge", help="merge dataset folders into one (image names are "
+                           "prefixed with their folder's name), e.g. tabletop + room")
+    merge.add_argument("sources", nargs="+", help="PFN-PIC-layout folders")
+    merge.add_argument("--out", required=True)
+    merge.add_argument("--overwrite", action="store_true")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.data_command == "merge":
+        from .merge import merge_datasets
+        summary = merge_datasets(args.sources, args.out, overwrite=args.overwrite)
+        print(f"wrote {args.out}: {summary['images']} images from "
+              f"{', '.join(c['name'] for c in summary['components'])}")
+        return 0
     try:
         splits = [load_split(args.root, s, val_images=args.val_images, seed=args.seed,
                              decode=args.decode) for s in SPLITS]

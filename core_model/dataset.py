@@ -40,11 +40,21 @@ class ImageRegions:
 
 
 def dataset_domain(root: str | Path) -> str:
-    """'tabletop' or 'room' from a generated folder's synth.json; real PFN-PIC is tabletop."""
+    """'tabletop', 'room' or 'mixed' from a generated or merged folder's synth.json; real
+    PFN-PIC is tabletop."""
     meta = Path(root) / "synth.json"
     if meta.is_file():
         return json.loads(meta.read_text()).get("domain", "tabletop")
     return "tabletop"
+
+
+def paper_size(root: str | Path, split: str) -> int:
+    """The paper's sample count for a split; a merged folder sums its components'."""
+    domain = dataset_domain(root)
+    if domain != "mixed":
+        return PAPER_SPLIT_SIZES[domain][split]
+    components = json.loads((Path(root) / "synth.json").read_text())["components"]
+    return sum(PAPER_SPLIT_SIZES[c["domain"]][split] for c in components)
 
 
 def detect_regions(record: ImageRecord, seed: int = 0, features_dir: Path | None = None,
@@ -104,7 +114,7 @@ class MLUFIDataset(torch.utils.data.Dataset):
             print(f"warning: ... and {len(loaded.problems) - max_problems_shown} more problems "
                   f"in {split} (tdu data check {root})", file=sys.stderr)
         if isinstance(size, str):
-            size = PAPER_SPLIT_SIZES[self.domain][split] if size == "paper" else int(size)
+            size = paper_size(root, split) if size == "paper" else int(size)
 
         self.records = {r.image_file: r for r in loaded.records}
         detections = {name: detect_regions(r, seed, self.features_dir, config.feature_dim)

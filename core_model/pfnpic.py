@@ -47,7 +47,7 @@ class Problem:
 @dataclass
 class ObjectRecord:
     box_xyxy: np.ndarray          # [4] float32 pixel corners, clipped inside the image
-    dest_box: str                 # the bin to put it in: tl, tr, bl or br
+    dest_box: str                 # where to put it: a bin (tl, tr, bl, br) or a room place
     instructions: list[str]
     index: int                    # position in the line's "objects" list (stable id within an image)
     extra: dict = field(default_factory=dict)  # every other field (kind, instruction_info, ...)
@@ -192,7 +192,7 @@ def _parse_line(text: str, file: str, number: int, image_dir: Path, decode: bool
     parsed = []
     for i, obj in enumerate(objects):
         try:
-            parsed.append(_parse_object(obj, i, width, height))
+            parsed.append(_parse_object(obj, i, width, height, data.get("domain")))
         except ValueError as exc:
             problems.append(Problem(file, number, str(exc), object_index=i, image_file=image_file))
     extra = {k: v for k, v in data.items() if k not in ("image_file", "objects", "width", "height")}
@@ -225,7 +225,8 @@ def _image_size(path: Path, decode: bool) -> tuple[int, int]:
     return size
 
 
-def _parse_object(obj, index: int, width: int, height: int) -> ObjectRecord:
+def _parse_object(obj, index: int, width: int, height: int,
+                  domain: str | None = None) -> ObjectRecord:
     if not isinstance(obj, dict):
         raise ValueError(f"an object must be a JSON object; got {type(obj).__name__}")
     bbox = obj.get("bbox")
@@ -248,7 +249,10 @@ def _parse_object(obj, index: int, width: int, height: int) -> ObjectRecord:
     if box[2] <= box[0] or box[3] <= box[1]:
         raise ValueError("bbox has no area inside the image")
     dest = obj.get("dest_box")
-    if dest not in DEST_BOXES:
+    if domain == "room":  # a WRS-style room names a furniture place, e.g. "shelf/2"
+        if not isinstance(dest, str) or not dest:
+            raise ValueError(f"dest_box must name a place in the room; got {dest!r}")
+    elif dest not in DEST_BOXES:
         raise ValueError(f"dest_box must be one of {', '.join(DEST_BOXES)}; got {dest!r}")
     instructions = obj.get("instructions")
     if not isinstance(instructions, list) or not all(

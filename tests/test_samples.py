@@ -82,3 +82,23 @@ def test_split_sizes_default_to_the_papers(tmp_path, tokenizer):
     with pytest.warns(UserWarning, match="train: 63330 samples asked for"):
         MLUFIDataset(root, "train", cfg, tokenizer, progress=False)
     assert len(MLUFIDataset(root, "train", cfg, tokenizer, size=8, progress=False)) == 8
+
+
+def test_merged_folders_keep_every_image_and_sum_the_paper_sizes(tmp_path):
+    import json
+
+    from core_model.dataset import paper_size
+    from core_model.merge import merge_datasets
+    from core_model.pfnpic import load_split
+    a = make_toy_dataset(tmp_path / "a", images=(3, 1, 1), seed=1)
+    b = make_toy_dataset(tmp_path / "b", images=(2, 1, 2), seed=2)
+    (b / "synth.json").write_text(json.dumps({"domain": "room"}))
+    merged = merge_datasets([a, b], tmp_path / "ab")
+    assert merged["images"] == {"train": 5, "validation": 2, "test": 3}
+    train = load_split(tmp_path / "ab", "train")
+    assert not train.problems
+    assert {r.image_file for r in train.records} == {f"a-{i}.png" for i in range(3)} | {
+        f"b-{i}.png" for i in range(2)}
+    assert paper_size(tmp_path / "ab", "test") == 612 + 232
+    with pytest.raises(FileExistsError, match="--overwrite"):
+        merge_datasets([a, b], tmp_path / "ab")
