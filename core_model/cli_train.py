@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -79,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
                       features_dir=args.features, init=args.init)
     if args.seeds == 1:
         summary = train(args.data, args.out, model_config, cfg, resume=args.resume,
-                        progress=not args.no_progress, stop_at=args.stop_at)
+                        progress=not args.no_progress, stop_at=args.stop_at,
+                        command="tdu " + shlex.join(sys.argv[1:]))
         print(json.dumps(summary, indent=2))
         return 0
     summaries = []

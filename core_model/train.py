@@ -139,10 +139,12 @@ def init_from(model: TargetDependentUniter, path: str | Path,
 
 
 def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: TrainConfig, *,
-          resume: bool = False, progress: bool = True, stop_at: int | None = None) -> dict:
+          resume: bool = False, progress: bool = True, stop_at: int | None = None,
+          command: str | None = None) -> dict:
     """Train, evaluating every cfg.eval_every steps; returns the summary written to summary.json.
 
     stop_at: leave after that step with the run resumable (split a long run into sessions)."""
+    started = time.time()
     rank, world = distributed()
     out = Path(out)
     latest = out / "latest"
@@ -177,18 +179,20 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
         raise ValueError(f"the train split has {len(train_set)} samples, fewer than one batch")
 
     optimizer = make_optimizer(model, cfg)
-    step, best = 0, {"accuracy": -1.0}
+    step, best, wall = 0, {"accuracy": -1.0}, 0.0
     window: list[tuple[float, float, int]] = []  # (loss, accuracy, samples) since the last log
     if state is not None:
         optimizer.load_state_dict(state["optimizer"])
         step, best = state["step"], state["best"]
         torch.set_rng_state(state["torch_rng"])
         window = state["log_window"]
+        wall = state["wall_seconds"]
     ddp = (torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model)
     run = Run(out, rank)
     if rank == 0 and not resume:
         (out / "train_config.json").write_text(json.dumps(
-            {"model": model_config.to_dict(), "train": asdict(cfg), "data": str(data),
+            {"command": command, "model": model_config.to_dict(), "train": asdict(cfg),
+             "data": str(data),
              "world_size": world, "sizes": {k: len(v) for k, v in datasets.items()}}, indent=2))
 
     batches_per_epoch = len(training_order(train_set, cfg.batch_size, 0, cfg.seed, cfg.per_image))
@@ -241,7 +245,7 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
                 best = evaluate_and_save(model, tokenizer, datasets, run, step, best, extra)
             state = {"optimizer": optimizer.state_dict(), "step": step, "best": best,
                      "torch_rng": torch.get_rng_state(), "train_config": asdict(cfg),
-                     "log_window": window}
+                     "log_window": window, "wall_seconds": wall + time.time() - started}
             run.save("latest", model, tokenizer, extra={**extra, "step": step}, state=state)
             if world > 1:
                 dist.barrier()
@@ -251,7 +255,8 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
     summary = {"world_size": world, "ranks_max_weight_difference": sync,
                "best_step": best.get("step"), "validation_accuracy": best.get("accuracy"),
                "test_accuracy": best.get("test_accuracy"), "test_confusion": best.get("test"),
-               "steps": step, "sizes": {k: len(v) for k, v in datasets.items()}}
+               "steps": step, "sizes": {k: len(v) for k, v in datasets.items()},
+               "wall_seconds": wall + time.time() - started}
     if rank == 0:
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
