@@ -10,6 +10,7 @@ attention panel with its heatmap). No browser is connected, so it is the server'
 from __future__ import annotations
 
 import argparse
+import os
 import socket
 import threading
 import time
@@ -90,7 +91,7 @@ def main() -> None:
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, image "
           f"{image.shape[1]}x{image.shape[0]}, {args.regions} regions, {args.repeats} "
-          f"instructions\n")
+          f"instructions, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs\n")
     print("| model | instruction -> updated page, p50 ms | p95 ms | of which scoring, p50 ms |")
     print("|---|---|---|---|")
     try:
@@ -116,7 +117,8 @@ def main() -> None:
                    scoring)
         diff = np.abs(results[torch.float32] - results[torch.bfloat16]).max()
         print(f"\nmax |p(bf16) - p(fp32)| over {args.repeats} instructions x {args.regions} "
-              f"regions (random weights): {diff:.4f}")
+              f"regions (random weights): {diff:.4f}; load average at the end "
+              f"{os.getloadavg()[0]:.1f}")
     finally:
         server.stop()
 

@@ -388,3 +388,19 @@ def test_cli_refuses_a_scene_the_model_cannot_read_before_serving(tmp_path):
     out = run_cli("--checkpoint", str(tiny), "--image", str(tmp_path / "a.png"), "--port",
                   str(free_port()))
     assert out.returncode == 2 and "reads precomputed region features" in out.stderr
+
+
+def test_cli_warns_loudly_when_listening_beyond_this_machine(checkpoint):
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "viewer.cli", "--checkpoint", str(checkpoint),
+                             "--host", "127.0.0.2", "--port", str(port), "--dtype", "bfloat16"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        while line and "tdu-viewer: serving" not in line:
+            line = proc.stdout.readline()
+        assert f"http://127.0.0.2:{port}/" in line
+    finally:
+        proc.send_signal(__import__("signal").SIGINT)
+        _, err = proc.communicate(timeout=60)
+    assert "WARNING: listening on 127.0.0.2: anyone who can reach this machine" in err

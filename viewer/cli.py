@@ -20,6 +20,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "optional 'features' (.npz path) and 'instructions'; default: proposed boxes")
     p.add_argument("--checkpoint", type=Path, help="checkpoint folder; default: the shipped "
                    "demo model ($TDU_CHECKPOINT overrides it)")
+    p.add_argument("--dtype", choices=("float32", "bfloat16"), default="float32",
+                   help="bfloat16 scores the paper-size model 2-3x faster on CPUs with bf16 "
+                   "units; probabilities move by about 1e-3 (docs/benchmarks.md)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default "
                    "127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8080)
@@ -28,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    import torch
+
     from core_model import Scorer
     from core_model.checkpoint import CheckpointError
     from core_model.scene import SceneError
@@ -40,8 +45,9 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     try:
-        scorer = (Scorer.from_checkpoint(args.checkpoint) if args.checkpoint
-                  else Scorer.default())
+        dtype = getattr(torch, args.dtype)
+        scorer = (Scorer.from_checkpoint(args.checkpoint, dtype=dtype) if args.checkpoint
+                  else Scorer.default(dtype=dtype))
         scene, examples = scene_from_files(args.image, args.regions)
         name = args.image.name if args.image else "example scene"
         app = ViewerApp(scorer, StartScene(scene, name, examples), host=args.host,

@@ -185,8 +185,8 @@ class AttentionPanel:
         self.word = gui.add_dropdown("Word", [NO_WORD],
                                      hint="tint the boxes by how much this piece attends to them")
         self.caption = gui.add_html("")
-        self.matrix = gui.add_image(BLANK, label="attention matrix (rows attend to columns)",
-                                    format="png")
+        self.matrix = gui.add_image(BLANK, label="attention matrix: rows attend to columns, "
+                                    "colour scaled to its max", format="png")
         self.target_words = gui.add_html("")
         self.word_regions = gui.add_html("")
         self.quiet = False      # set while the server itself changes a dropdown
@@ -224,7 +224,8 @@ class AttentionPanel:
         self.caption.content = text_html(
             f"Candidate <b>region {candidate}</b> (p={result.probs[candidate]:.4f}) as the "
             f"target; layer <b>{self.options.layer}</b>, head <b>{self.options.head}</b>. "
-            f"Bars are scaled to their max.")
+            f"Bars are scaled to their max. Attention shows where tokens look, not why the "
+            f"model decided.")
         self.target_words.content = bars_html(
             [f"{i}: {p}" for i, p in enumerate(pieces)], views.target_words, "tdu-r2w",
             f"region {candidate} ([TARGET]) &rarr; word pieces")
