@@ -83,6 +83,11 @@ def _make(args: tuple[str, int, int]) -> tuple[dict, bytes]:
     return make_image(*args)
 
 
+def _worker_init() -> None:
+    """One OpenCV thread per worker process: the processes already fill the cores."""
+    cv2.setNumThreads(1)
+
+
 def parse_fractions(text: str | tuple | list) -> tuple[float, float, float]:
     parts = text.split(",") if isinstance(text, str) else list(text)
     try:
@@ -166,7 +171,7 @@ def generate(domain: str, out: Path | str, images: int, seed: int,
              "kinds": {}, "object_kinds": dict.fromkeys(KINDS, 0)}
     start = time.perf_counter()
     jobs = [(domain, seed, k) for k in range(images)]
-    pool = ProcessPoolExecutor(workers) if workers > 1 else None
+    pool = ProcessPoolExecutor(workers, initializer=_worker_init) if workers > 1 else None
     try:
         results = pool.map(_make, jobs, chunksize=8) if pool else map(_make, jobs)
         for k, (record, png) in enumerate(tqdm(results, total=images, unit="img",

@@ -67,13 +67,13 @@ EXTREME_WORDS = {"leftmost": ("on the far left of", "closest to the left edge of
 VERBS = ("pick up", "grab", "take", "get", "fetch", "bring me", "hand me", "give me")
 PLAIN = ("{V} the {X}.", "Please {v} the {X}.", "Could you {v} the {X}?", "I want the {X}.",
          "The {X}, please.")
-PLAIN_DEST = ("Move the {X} to {D}.", "Put the {X} {in} {D}.",
+PLAIN_DEST = ("Move the {X} to {D}.", "Put the {X} {into} {D}.",
               "{V} the {X} and put it {in} {D}.", "Please move the {X} {into} {D}.",
               "{V} the {X}, then put it {in} {D}.")
 CASUAL = ("{hey}grab that {X}", "{hey}can u get the {X}", "i need the {X}", "the {X} please",
           "get me the {X} thanks", "{hey}just grab the {X}")
-CASUAL_DEST = ("stick the {X} {in} {D}", "move that {X} over to {D}", "toss the {X} {into} {D}",
-               "{hey}put the {X} {in} {D} thanks")
+CASUAL_DEST = ("stick the {X} {into} {D}", "move that {X} over to {D}",
+               "toss the {X} {into} {D}", "{hey}put the {X} {into} {D} thanks")
 HEY = ("", "hey ", "ok ", "yo ")
 # Planted OOV: words this vocabulary splits into pieces
 OOV_NOUNS = {"bottle": "flask", "tube": "toothpaste", "brush": "toothbrush", "bag": "baggie",
@@ -89,7 +89,7 @@ OOV_SHAPES = {**{k: ("rectangle", "cuboid", "oblong", "squarish") for k in
 OOV_GENERIC = ("thingy", "doohickey", "thingamajig")
 OOV_PATTERNS = {"striped": "stripy", "dotted": "spotty", "checked": "checkered"}
 OOV_CASUAL = ("pls grab the {X}", "gimme the {X}", "lemme have the {X}")
-OOV_CASUAL_DEST = ("pls move the {X} to {D}", "pls put the {X} {in} {D}")
+OOV_CASUAL_DEST = ("pls move the {X} to {D}", "pls put the {X} {into} {D}")
 MENTION_SETS = (("colour", "kind"), ("kind",), ("colour", "pattern", "kind"),
                 ("size", "colour", "kind"), ("pattern", "kind"), ("size", "kind"),
                 ("size", "colour", "pattern", "kind"), ("colour",))
@@ -195,10 +195,17 @@ class Grammar:
                  and relation_truth(scene, i, ("between", (a, b))) is True]
         extremes = ("leftmost", "rightmost") + (("topmost", "bottommost")
                                                 if scene.domain == "tabletop" else ())
+        if scene.domain == "tabletop":
+            coarse = [("side", s) for s, boxes in SIDES.items() if obj.place in boxes]
+        else:
+            coarse = [("furniture", "shelf")] if obj.place.startswith("shelf") else []
         for m in mention_options(obj)[:5]:
             same = attribute_matches(scene, m)
             if same == [i]:
                 groups["attribute"].append(Meaning.of(m))
+            for loc in coarse:
+                if len(same) > 1 and picks_out(scene, Meaning.of(m, loc), i, same):
+                    groups["location"].append(Meaning.of(m, loc))
             mm = Meaning.of(m, place)
             if picks_out(scene, mm, i, same):
                 groups["location"].append(mm)
@@ -217,9 +224,7 @@ class Grammar:
     def ambiguous(self, scene: SynthScene, i: int) -> Meaning | None:
         """A meaning whose location phrase fits the target and a look-alike (planted AE)."""
         obj = scene.objects[i]
-        m = {"colour": obj.colour, "kind": obj.kind}
-        if obj.pattern != "plain":
-            m["pattern"] = obj.pattern
+        m = full_mentions(obj)
         locs = [("place", obj.place)]
         if scene.domain == "tabletop":
             locs += [("side", s) for s, boxes in SIDES.items() if obj.place in boxes]
@@ -250,7 +255,9 @@ class Grammar:
         out: list[Instruction] = []
         used: set[str] = set()
         for group in order:
-            meaning = _choice(rng, groups[group])
+            options = groups[group]
+            between = [m for m in options if m.relation and m.relation[0] == "between"]
+            meaning = _choice(rng, between if between and rng.random() < 0.5 else options)
             planted: str | None = "AE" if group == "ambiguous" else obj.planted
             oov = False
             if planted is None:

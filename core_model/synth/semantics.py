@@ -125,15 +125,15 @@ def relation_truth(scene: SynthScene, i: int, relation: tuple[str, tuple[int, ..
 
 
 def _extreme(scene: SynthScene, candidates: list[int], kind: str) -> list[int]:
-    """The candidate furthest in that direction; every candidate within a margin of it when
-    the lead is too small to see."""
+    """The candidate furthest in that direction; every candidate within half the "near"
+    distance of it when the lead is too small to see."""
     if not candidates:
         return []
     axis_value = {"leftmost": lambda o: o.cx, "rightmost": lambda o: -o.cx,
                   "topmost": lambda o: o.cy, "bottommost": lambda o: -o.cy}[kind]
     values = [axis_value(scene.objects[i]) for i in candidates]
     best = min(values)
-    return [i for i, v in zip(candidates, values, strict=True) if v - best < scene.near]
+    return [i for i, v in zip(candidates, values, strict=True) if v - best < scene.near / 2]
 
 
 def resolve(scene: SynthScene, meaning: Meaning, among: list[int] | None = None) -> list[int]:

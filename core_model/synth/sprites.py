@@ -64,10 +64,12 @@ class Painter:
         return self.poly(np.stack([cx + rx * np.cos(t), cy + ry * np.sin(t)], 1))
 
     def lines(self, segments, width: float) -> np.ndarray:
+        """Anti-aliased line segments ((x1, y1), (x2, y2)), all drawn in one call."""
         m = np.zeros((self.h, self.w), np.uint8)
-        for (x1, y1), (x2, y2) in segments:
-            cv2.line(m, (int(x1 * F), int(y1 * F)), (int(x2 * F), int(y2 * F)), 255,
-                     max(1, int(round(width))), cv2.LINE_AA, SUB)
+        pts = np.round(np.asarray(list(segments), np.float64).reshape(-1, 2, 2) * F)
+        if len(pts):
+            cv2.polylines(m, list(pts.astype(np.int32)), False, 255, max(1, int(round(width))),
+                          cv2.LINE_AA, SUB)
         return m.astype(np.float32) / 255.0
 
     def text(self, word: str, x1, y1, x2, y2, font: int, bold: int = 1) -> np.ndarray:

@@ -194,7 +194,7 @@ def render(rng: np.random.Generator) -> SynthScene:
     stage = Stage(img)
     by_name = {b.name: b for b in bins}
 
-    objects = choose_objects(rng, BOXES, int(rng.integers(11, 16)), int(rng.integers(2, 5)))
+    objects = choose_objects(rng, BOXES, int(rng.integers(12, 17)), int(rng.integers(2, 5)))
     special: list[tuple[SceneObject, str]] = []
     if rng.random() < P_IVI:
         kind, colour, pattern, _ = _pick(rng, THIN)
@@ -248,7 +248,7 @@ def _find_spot(rng: np.random.Generator, stage: Stage, sprite, b: Bin, want: str
     fx1, fy1, fx2, fy2 = b.floor
     slack = b.wall * 0.4
     best, best_score = None, 0.0
-    tries = 60 if want == "ER" else 24
+    tries = 40 if want == "ER" else 24
     # free floor, as distance to the nearest object: centres are drawn where the sprite's
     # short side fits, so crowded bins do not waste tries
     ox, oy = int(fx1 - slack), int(fy1 - slack)
@@ -294,6 +294,8 @@ def _find_spot(rng: np.random.Generator, stage: Stage, sprite, b: Bin, want: str
         if want == "ER":
             if others / box_area > best_score:
                 best, best_score = p, others / box_area
+            if best_score >= 0.35:                 # clearly over its neighbours: enough
+                break
             continue
         if others > 0.1 * box_area or _intrudes(p, boxes):
             continue

@@ -44,14 +44,23 @@ def smooth_noise(rng: np.random.Generator, h: int, w: int, cell: float) -> np.nd
     return cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
 
 
+@lru_cache(maxsize=1)
+def _carpet_tile() -> np.ndarray:
+    rng = np.random.default_rng(31)
+    return (_tile(1, 0.7, 1)[..., 0] * 9.0 + smooth_noise(rng, TILE, TILE, 40) * 3.0
+            + smooth_noise(rng, TILE, TILE, 9) * 2.0)
+
+
 def carpet(rng: np.random.Generator, h: int, w: int, light: np.ndarray | None = None
            ) -> np.ndarray:
     """A dark, fine-grained carpet with slow blotches, like the floor under the PFN-PIC bins;
     `light` [h, w] darkens it where shadows fall."""
     base = np.array([50, 46, 49], np.float32) * rng.uniform(0.8, 1.25)
     base += rng.uniform(-5, 5, size=3).astype(np.float32)
-    lum = (tile_noise(rng, h, w, 1, 0.7)[..., 0] * 9.0 + smooth_noise(rng, h, w, 40) * 3.0
-           + smooth_noise(rng, h, w, 9) * 2.0)
+    y, x = int(rng.integers(0, TILE - h + 1)), int(rng.integers(0, TILE - w + 1))
+    lum = _carpet_tile()[y:y + h, x:x + w]
+    if rng.random() < 0.5:
+        lum = lum[:, ::-1]
     out = base[None, None, :] + lum[..., None]
     if light is not None:
         out *= light[..., None]
