@@ -165,30 +165,30 @@ def generate(domain: str, out: Path | str, images: int, seed: int,
     order = np.random.default_rng([seed, DOMAINS.index(domain), 2**31]).permutation(images)
     split_of = np.empty(images, dtype=int)
     split_of[order] = np.repeat(np.arange(3), counts)
-    lines: dict[str, list[str]] = {s: [] for s in SPLITS}
     stats = {"objects": 0, "instructions": 0, "needs_context": 0, "misspelled": 0,
              "planted": {"OOV": 0, "AE": 0, "ER": 0, "IVI": 0},
              "kinds": {}, "object_kinds": dict.fromkeys(KINDS, 0)}
     start = time.perf_counter()
     jobs = [(domain, seed, k) for k in range(images)]
     pool = ProcessPoolExecutor(workers, initializer=_worker_init) if workers > 1 else None
+    files = {s: open(out / f"en.{s}.jsonl", "w") for s in SPLITS}
     try:
         results = pool.map(_make, jobs, chunksize=8) if pool else map(_make, jobs)
         for k, (record, png) in enumerate(tqdm(results, total=images, unit="img",
                                                desc=f"synth {domain}", disable=not progress)):
             (out / "image_file" / record["image_file"]).write_bytes(png)
-            lines[SPLITS[split_of[k]]].append(json.dumps(record))
+            files[SPLITS[split_of[k]]].write(json.dumps(record) + "\n")
             _count(stats, record)
     finally:
+        for f in files.values():
+            f.close()
         if pool:
             pool.shutdown(cancel_futures=True)
     seconds = time.perf_counter() - start
-    for s in SPLITS:
-        (out / f"en.{s}.jsonl").write_text("".join(line + "\n" for line in lines[s]))
     n = max(stats["instructions"], 1)
     summary = {"version": VERSION, "domain": domain, "seed": seed, "images": images,
                "split_fractions": list(fractions),
-               "splits": {s: len(lines[s]) for s in SPLITS},
+               "splits": dict(zip(SPLITS, counts, strict=True)),
                "objects": stats["objects"], "instructions": stats["instructions"],
                "needs_context_share": round(stats["needs_context"] / n, 4),
                "planted": stats["planted"],

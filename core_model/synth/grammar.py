@@ -157,6 +157,11 @@ def full_mentions(obj: SceneObject) -> dict[str, str]:
     return m
 
 
+def _look(obj: SceneObject) -> tuple:
+    """What an object looks like, as far as words go: look-alikes share it."""
+    return tuple(sorted(full_mentions(obj).items()))
+
+
 class Grammar:
     def __init__(self, tokenizer: InstructionTokenizer):
         self.tok = tokenizer
@@ -277,7 +282,9 @@ class Grammar:
 
     # --- saying it ---------------------------------------------------------------------------
     def noun_phrase(self, rng: np.random.Generator, mentions: dict[str, str],
-                    oov: str | None = None) -> str:
+                    oov: str | None = None, plural_ok: bool = False) -> str:
+        """"red striped bottle", "red bottle with stripes", ...; with `plural_ok` the noun
+        comes last, so a plural can be made by changing it."""
         words: list[str] = []
         post = ""
         if "size" in mentions:
@@ -289,7 +296,7 @@ class Grammar:
             pattern = mentions["pattern"]
             if oov == "pattern":
                 words.append(OOV_PATTERNS[pattern])
-            elif rng.random() < 0.65:
+            elif plural_ok or rng.random() < 0.65:
                 words.append(_choice(rng, PATTERN_ADJ[pattern]))
             else:
                 post = " " + _choice(rng, PATTERN_POST[pattern])
@@ -404,19 +411,32 @@ class Grammar:
         return text, False
 
     # --- scene descriptions --------------------------------------------------------------------
-    def describe(self, rng: np.random.Generator, obj: SceneObject) -> str:
-        return self.noun_phrase(rng, full_mentions(obj))
+    def describe(self, rng: np.random.Generator, obj: SceneObject, count: int = 1) -> str:
+        """"a big red can", or with `count` 2, "two big red cans"."""
+        phrase = self.noun_phrase(rng, full_mentions(obj), plural_ok=count > 1)
+        if count == 1:
+            return _article(phrase)
+        words = phrase.split(" ")
+        number = {2: "two", 3: "three"}.get(count, str(count))
+        return " ".join([number] + words[:-1] + [plural(words[-1])])
 
     def descriptions(self, scene: SynthScene, rng: np.random.Generator) -> list[str]:
         """2-3 true sentences about several objects and where they are (pretraining text)."""
         out: list[str] = []
         by_place = {p: [i for i, o in enumerate(scene.objects) if o.place == p]
                     for p in scene.places}
+        looks: dict[tuple, list[int]] = {}
+        for i, obj in enumerate(scene.objects):
+            looks.setdefault(_look(obj), []).append(i)
         full = [p for p in scene.places if by_place[p]]
         for p in rng.permutation(full)[:2]:
-            names = [_article(self.describe(rng, scene.objects[i])) for i in by_place[p][:4]]
+            here: dict[tuple, list[int]] = {}
+            for i in by_place[p]:
+                here.setdefault(_look(scene.objects[i]), []).append(i)
+            names = [self.describe(rng, scene.objects[ids[0]], len(ids))
+                     for ids in list(here.values())[:4]]
             listed = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
-            more = ", among other things" if len(by_place[p]) > 4 else ""
+            more = ", among other things" if len(here) > 4 else ""
             where = self.place_np(rng, scene, p)
             verb = "holds" if scene.domain == "tabletop" or p != "table" else "has"
             out.append(f"{where[0].upper()}{where[1:]} {verb} {listed}{more}.")
@@ -426,10 +446,18 @@ class Grammar:
             if i != j and relation_truth(scene, i, (kind, (j,))) is True:
                 words = "next to" if kind == "next_to" else "to the left of"
                 place = scene.objects[i].place
-                out.append(f"{_article(self.describe(rng, scene.objects[i])).capitalize()} is "
-                           f"{words} {_article(self.describe(rng, scene.objects[j]))} "
+                out.append(f"{self.describe(rng, scene.objects[i]).capitalize()} is {words} "
+                           f"{self.describe(rng, scene.objects[j])} "
                            f"{self._prep(scene, place)} {self.place_np(rng, scene, place)}.")
                 break
+        twins = [g for g in looks.values() if len(g) > 1]
+        if twins and len(out) < 3:                   # look-alikes, and where they are
+            group = twins[int(rng.integers(len(twins)))]
+            places = list(dict.fromkeys(scene.objects[i].place for i in group))
+            where = " and ".join(f"{self._prep(scene, p)} {self.place_np(rng, scene, p)}"
+                                 for p in places)
+            out.append(f"There are {self.describe(rng, scene.objects[group[0]], len(group))}"
+                       f"{',' if len(places) > 1 else ''} {where}.")
         empty = [p for p in scene.places if not by_place[p]]
         if empty and len(out) < 3:
             where = self.place_np(rng, scene, str(_choice(rng, empty)))

@@ -90,7 +90,7 @@ def _cabinet(rng, img, x, w, floor) -> list[Surface]:
     return [Surface("cabinet", x + 8, x + w - 8, y - 2, 220)]
 
 
-def _sink(rng, img, x, w, floor) -> tuple[list[Surface], list[tuple], np.ndarray]:
+def _sink(rng, img, x, w, floor) -> tuple[list[Surface], list[tuple]]:
     """The sink's cabinet and counter front are drawn after the objects (they hide the
     basin's contents), so this returns them as rects to paint later."""
     y = floor - rng.uniform(120, 135)
@@ -108,7 +108,7 @@ def _sink(rng, img, x, w, floor) -> tuple[list[Surface], list[tuple], np.ndarray
     doors = [(x + 6, y + 16, x + w / 2 - 3, floor - 8), (x + w / 2 + 3, y + 16, x + w - 6,
                                                          floor - 8)]
     front += [(d, body * 0.8) for d in doors]
-    return [Surface("sink", bx1 + 4, bx2 - 4, y + 8, 220)], front, body
+    return [Surface("sink", bx1 + 4, bx2 - 4, y + 8, 220)], front
 
 
 def _background(rng) -> tuple[np.ndarray, float]:
@@ -154,7 +154,7 @@ def render(rng: np.random.Generator) -> SynthScene:
         elif piece == "cabinet":
             surfaces += _cabinet(rng, img, x, w, floor)
         else:
-            found, front, _ = _sink(rng, img, x, w, floor)
+            found, front = _sink(rng, img, x, w, floor)
             surfaces += found
         x += w + gaps[k + 1]
     surfaces.sort(key=lambda s: (s.place.split("/")[0] != "shelf", s.place))

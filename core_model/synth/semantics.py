@@ -22,7 +22,6 @@ import numpy as np
 
 from .world import SceneObject, SynthScene
 
-ATTRIBUTES = ("size", "colour", "pattern", "kind")
 ANCHORED = ("next_to", "left_of", "right_of", "above", "below", "between")
 EXTREMES = ("leftmost", "rightmost", "topmost", "bottommost")
 SIDES = {"left": ("tl", "bl"), "right": ("tr", "br"), "top": ("tl", "tr"),

@@ -11,7 +11,7 @@ checked against the data:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -62,7 +62,6 @@ class SynthScene:
     objects: list[SceneObject]
     places: tuple[str, ...]                      # every place of this scene, in reading order
     near: float = 20.0                           # "next to" distance in pixels
-    extra: dict = field(default_factory=dict)
 
     @property
     def width(self) -> int:
