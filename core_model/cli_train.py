@@ -63,10 +63,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
     p.add_argument("--stop-at", type=int, default=None,
                    help="leave after this step, resumable with --resume")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch threads (default: torch's choice; 1 is faster on a busy machine)")
     p.add_argument("--no-progress", action="store_true")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.threads:
+        import torch
+        torch.set_num_threads(args.threads)
     overrides = parse_overrides(args.set)
     if args.dropout is not None:
         overrides.update(dropout=args.dropout, attention_dropout=args.dropout)

@@ -27,7 +27,7 @@ class ModelConfig:
     # regions
     region_features: str = "precomputed"  # "precomputed" (e.g. Faster R-CNN .npz) or "cnn"
     feature_dim: int = 2048               # precomputed: its width; cnn: the encoder's output
-    crop_size: int = 48                   # cnn: each region is resized to crop_size x crop_size
+    crop_size: int = 32                   # cnn: each region is resized to crop_size x crop_size
     cnn_channels: list[int] = field(default_factory=lambda: [32, 64, 128, 128])
     share_target_embedder: bool = True    # the target uses the context embedder's weights
     image_combine_projection: bool = True  # projection after feature + location are combined
@@ -73,7 +73,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     # Trains in minutes on two cores; the built-in CNN reads each region's crop.
     "demo": dict(hidden_size=256, num_heads=4, intermediate_size=1024, word_embedding_dim=64,
                  max_positions=64, max_text_len=48, region_features="cnn", feature_dim=256,
-                 crop_size=40, cnn_channels=[32, 64, 96, 128]),
+                 crop_size=32, cnn_channels=[32, 64, 128, 128]),
     # For tests: a few hundred thousand parameters.
     "tiny": dict(hidden_size=64, num_heads=4, intermediate_size=128, word_embedding_dim=32,
                  max_positions=64, max_text_len=32, region_features="precomputed",

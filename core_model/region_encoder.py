@@ -16,9 +16,10 @@ from .config import ModelConfig
 class CropCNN(nn.Module):
     """uint8 crops [R, 3, S, S] -> features [R, feature_dim].
 
-    Conv stages with GroupNorm (no batch statistics, so eval never depends on the batch), global
-    mean and max pooling, and cheap colour descriptors (mean, std, 2x2 grid mean per channel),
-    because colour words are the most common attribute in fetch instructions.
+    One strided conv per stage with GroupNorm (no batch statistics, so eval never depends on the
+    batch), global mean and max pooling, and cheap colour descriptors (mean, std, 2x2 grid mean
+    per channel), because colour words are the most common attribute in fetch instructions.
+    Kept small on purpose: a training step runs it on every region of ~8 images (bench/).
     """
 
     def __init__(self, channels: list[int], feature_dim: int):
@@ -27,8 +28,6 @@ class CropCNN(nn.Module):
         c_in = 3
         for c_out in channels:
             layers += [nn.Conv2d(c_in, c_out, 3, stride=2, padding=1, bias=False),
-                       nn.GroupNorm(min(8, c_out), c_out), nn.GELU(),
-                       nn.Conv2d(c_out, c_out, 3, padding=1, bias=False),
                        nn.GroupNorm(min(8, c_out), c_out), nn.GELU()]
             c_in = c_out
         self.convs = nn.Sequential(*layers)

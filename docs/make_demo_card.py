@@ -1,0 +1,112 @@
+"""Ship a trained run as the package's demo model and write its model card from the run itself.
+
+    python docs/make_demo_card.py --run runs/demo --data data/demo --ship
+
+Evaluates RUN/best on each domain's test split (paper-sized), copies RUN/best into
+core_model/demo_model (with --ship), and writes docs/demo-model.md. Every figure in the card is
+read from the run folder or computed here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import shutil
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from core_model.checkpoint import load_checkpoint
+from core_model.dataset import MLUFIDataset
+from core_model.evaluate import accuracy_by_kind, confusion, predict
+from core_model.paths import BUNDLED_DEMO
+
+KEEP = ("config.json", "model.safetensors", "tokenizer")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--run", type=Path, required=True)
+    p.add_argument("--data", type=Path, required=True,
+                   help="folder holding the per-domain folders (tabletop/, room/) the run's "
+                        "merged data came from")
+    p.add_argument("--ship", action="store_true", help="copy RUN/best into the package")
+    p.add_argument("--card", type=Path, default=Path("docs/demo-model.md"))
+    args = p.parse_args()
+
+    summary = json.loads((args.run / "summary.json").read_text())
+    train_config = json.loads((args.run / "train_config.json").read_text())
+    model, tokenizer, meta = load_checkpoint(args.run / "best")
+    seed = meta["extra"]["train_config"]["data_seed"]
+    rows = []
+    for domain in ("tabletop", "room"):
+        folder = args.data / domain
+        if not folder.is_dir():
+            continue
+        synth = json.loads((folder / "synth.json").read_text())
+        ds = MLUFIDataset(folder, "test", model.config, tokenizer, size="paper", seed=seed,
+                          progress=False)
+        probs = predict(model, ds)
+        m = confusion(np.array([s.label for s in ds.samples]), probs > 0.5)
+        kinds = accuracy_by_kind(ds.samples, probs)
+        rows.append((domain, synth, m, kinds))
+
+    weights = args.run / "best" / "model.safetensors"
+    lines = [
+        "# The shipped demo model", "",
+        "Target-dependent UNITER in the `demo` configuration, trained on tdu's generated "
+        "benchmark (both domains in one folder), shipped in `core_model/demo_model/` and opened "
+        "by `Scorer.default()` and `tdu-viewer`. This card is written by "
+        "`python docs/make_demo_card.py --run RUN --data DATA --ship`.", "",
+        "## How it was made", "",
+        "Data (deterministic for its seed):", "", "```bash"]
+    for domain, synth, _, _ in rows:
+        lines.append(f"tdu synth --domain {domain} --out {args.data / domain} --images "
+                     f"{synth['images']} --seed {synth['seed']} --workers 2")
+    lines += [f"tdu data merge {' '.join(str(args.data / d) for d, *_ in rows)} --out "
+              f"{train_config['data']}", "```", "", "Training:", "", "```bash",
+              train_config.get("command") or "(command not recorded)", "```", "",
+              f"- detector simulation and negative draw seed (`--data-seed`): {seed}",
+              f"- samples: {summary['sizes']}",
+              f"- steps: {summary['steps']}, best validation at step {summary['best_step']}",
+              f"- wall time: {summary['wall_seconds'] / 60:.1f} min on this machine "
+              f"({platform.machine()}, {torch.get_num_threads()} threads, shared with other "
+              f"work)",
+              f"- parameters: {model.num_parameters(include_region_encoder=True):,} "
+              f"({model.num_parameters():,} without the region CNN); weights "
+              f"{weights.stat().st_size / 1e6:.1f} MB", "",
+              "## Accuracy", "",
+              f"On the merged data: validation {100 * summary['validation_accuracy']:.2f} %, "
+              f"test {100 * summary['test_accuracy']:.2f} % at the best validation step "
+              f"(the paper's protocol).", "",
+              "Per domain, paper-sized test splits:", "",
+              "| domain | n | accuracy [%] | TP | TN | FP | FN |", "|---|---|---|---|---|---|---|"]
+    for domain, _, m, _ in rows:
+        lines.append(f"| {domain} | {m['n']} | {100 * m['accuracy']:.2f} | {m['tp']} | "
+                     f"{m['tn']} | {m['fp']} | {m['fn']} |")
+    for domain, _, _, kinds in rows:
+        lines += ["", f"By instruction kind, {domain}:", "", "| instructions | n | accuracy [%] |",
+                  "|---|---|---|"]
+        for group, m in sorted(kinds.items(), key=lambda kv: (kv[0] != "all", kv[0])):
+            lines.append(f"| {group} | {m['n']} | {100 * m['accuracy']:.1f} |")
+    lines += ["", "## Limits", "",
+              "- Trained on generated scenes only: on real photos its probabilities are a demo "
+              "of the tooling, not a measurement.",
+              "- The vocabulary is all-MiniLM-L6-v2's uncased WordPiece; words outside it are "
+              "split or become [UNK] (the viewer marks them)."]
+    args.card.write_text("\n".join(lines) + "\n")
+    print(f"wrote {args.card}")
+    if args.ship:
+        if BUNDLED_DEMO.exists():
+            shutil.rmtree(BUNDLED_DEMO)
+        BUNDLED_DEMO.mkdir(parents=True)
+        for name in KEEP:
+            src = args.run / "best" / name
+            (shutil.copytree if src.is_dir() else shutil.copy2)(src, BUNDLED_DEMO / name)
+        print(f"shipped {args.run / 'best'} -> {BUNDLED_DEMO}")
+
+
+if __name__ == "__main__":
+    main()
