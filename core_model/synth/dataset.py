@@ -8,6 +8,7 @@ worker processes.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -147,7 +148,9 @@ def _prepare(out: Path, overwrite: bool) -> None:
 def generate(domain: str, out: Path | str, images: int, seed: int,
              fractions: tuple[float, float, float] = DEFAULT_FRACTIONS, workers: int = 1,
              overwrite: bool = False, progress: bool = True) -> dict:
-    """Write `images` scenes of `domain` into `out` in PFN-PIC's layout; returns a summary."""
+    """Write `images` scenes of `domain` into `out` in PFN-PIC's layout; returns a summary.
+    With `workers` > 1 the images are drawn in fresh (spawned) processes, so a script that
+    calls this must do so under `if __name__ == "__main__":`."""
     if domain not in DOMAINS:
         raise SynthError(f"unknown domain {domain!r}; choose one of {', '.join(DOMAINS)}")
     if not isinstance(images, int) or images < 1:
@@ -170,7 +173,9 @@ def generate(domain: str, out: Path | str, images: int, seed: int,
              "kinds": {}, "object_kinds": dict.fromkeys(KINDS, 0)}
     start = time.perf_counter()
     jobs = [(domain, seed, k) for k in range(images)]
-    pool = ProcessPoolExecutor(workers, initializer=_worker_init) if workers > 1 else None
+    # spawned, not forked: a forked child can hang on OpenCV's or the tokenizer's thread state
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_init) if workers > 1 else None
     files = {s: open(out / f"en.{s}.jsonl", "w") for s in SPLITS}
     try:
         results = pool.map(_make, jobs, chunksize=8) if pool else map(_make, jobs)
