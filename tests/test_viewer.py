@@ -28,18 +28,23 @@ needs_photo = pytest.mark.skipif(not PHOTO.is_file(), reason="shared PFN-PIC pho
 
 
 def spread_demo_model(seed: int = 0) -> TargetDependentUniter:
-    """The demo architecture with random weights scaled so probabilities and attention differ
-    visibly between regions, heads and instructions (plain init gives p = 0.505 everywhere)."""
+    """The demo architecture with random weights, its head rescaled so that p(target) spreads
+    over roughly 0.1-0.9 on real_scene() (plain init gives p = 0.505 everywhere)."""
     torch.manual_seed(seed)
-    model = TargetDependentUniter(make_config("demo"))
+    model = TargetDependentUniter(make_config("demo")).eval()
     with torch.no_grad():
         for name, p in model.named_parameters():
             if name.startswith("layers.") and p.ndim == 2:
-                p.mul_(2)
-            if name == "classifier.weight":
-                p.mul_(200)
-        model.classifier.bias[1] += 3.0
-    return model.eval()
+                p.mul_(2)                               # peakier attention
+        scorer = Scorer(model, InstructionTokenizer())
+        logits = np.concatenate([scorer.score(real_scene(), text).logits
+                                 for text in ("grab the red can", "pick up the blue box")])
+        margin = logits[:, 1] - logits[:, 0]            # linear in the classifier's weights
+        scale = 2.0 / margin.std()
+        model.classifier.weight.mul_(scale)
+        model.classifier.bias.mul_(scale)
+        model.classifier.bias[1] -= float(margin.mean()) * scale
+    return model
 
 
 @pytest.fixture(scope="session")
@@ -53,7 +58,10 @@ def scorer(checkpoint) -> Scorer:
     return Scorer.from_checkpoint(checkpoint)
 
 
-def photo_scene() -> Scene:
+def real_scene() -> Scene:
+    """The PFN-PIC photo with hand-drawn object boxes, else the bundled synthetic scene."""
+    if not PHOTO.is_file():
+        return scene_from_files(None, None)[0]
     boxes = list(json.loads(PHOTO_BOXES.read_text())["boxes"].values())
     return Scene(boxes=boxes, image=load_image(PHOTO))
 

@@ -1,6 +1,5 @@
 """tdu-viewer in headless Chromium: what the page shows is what the Scorer computes."""
 
-import json
 import re
 import shutil
 import socket
@@ -9,12 +8,11 @@ import time
 import numpy as np
 import pytest
 
-from core_model import InstructionTokenizer, Scene, Scorer
-from core_model.scene import load_image
+from core_model import InstructionTokenizer, Scorer
 from viewer.app import StartScene, ViewerApp
 from viewer.state import ViewOptions, attention_views
 
-from .test_viewer import PHOTO, PHOTO_BOXES, small_scene, spread_demo_model
+from .test_viewer import real_scene, spread_demo_model
 
 pytestmark = pytest.mark.browser
 CHROMIUM = "/usr/bin/chromium"
@@ -43,11 +41,7 @@ def scorer() -> Scorer:
 
 @pytest.fixture(scope="module")
 def app(scorer):
-    if PHOTO.is_file():
-        boxes = list(json.loads(PHOTO_BOXES.read_text())["boxes"].values())
-        scene = Scene(boxes=boxes, image=load_image(PHOTO))
-    else:
-        scene = small_scene()
+    scene = real_scene()
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
