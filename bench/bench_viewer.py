@@ -2,9 +2,11 @@
 
 Times InteractivePage.set_instruction (what the debounce timer calls): scoring with attention,
 drawing the canvas, JPEG-encoding it and queueing every GUI update (table, word pieces,
-attention panel with its heatmap). No browser is connected, so it is the server's share only.
+attention panel with its heatmap). No browser is connected, so it is the server's share only. Wall time suffers when other jobs
+share the CPU; the CPU time of the calling thread does not (with --threads 1 all of torch's work
+runs on it), so the table gives both.
 
-    python bench/bench_viewer.py [--repeats 40] [--regions 20]
+    python bench/bench_viewer.py [--repeats 40] [--regions 20] [--threads 2]
 """
 
 from __future__ import annotations
@@ -43,8 +45,9 @@ def free_port() -> int:
 
 
 def time_page(server: viser.ViserServer, scorer: Scorer, scene: Scene, texts: list[str]
-              ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
-    """(ms per set_instruction, ms of it spent in Scorer.score, probabilities per text)."""
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]]:
+    """Per set_instruction: wall ms, thread CPU ms, wall ms inside Scorer.score; and the
+    probabilities per text."""
     page = InteractivePage(server.gui, server.scene, scorer, StartScene(scene, "bench", texts),
                            scoring_lock=threading.Lock())
     scoring: list[float] = []
@@ -60,26 +63,29 @@ def time_page(server: viser.ViserServer, scorer: Scorer, scene: Scene, texts: li
     for text in texts[:3]:                      # warm-up
         page.set_instruction(text)
     scoring.clear()
-    times, probs = [], []
+    times, cpu, probs = [], [], []
     for text in texts:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         page.set_instruction(text)
         times.append(1000 * (time.perf_counter() - t0))
+        cpu.append(1000 * (time.thread_time() - c0))
         probs.append(page.session.result.probs.copy())
     del scorer.score
-    return np.array(times), np.array(scoring), probs
+    return np.array(times), np.array(cpu), np.array(scoring), probs
 
 
-def report(name: str, times: np.ndarray, score: np.ndarray) -> None:
+def report(name: str, times: np.ndarray, cpu: np.ndarray, score: np.ndarray) -> None:
     print(f"| {name} | {np.percentile(times, 50):.1f} | {np.percentile(times, 95):.1f} | "
-          f"{np.percentile(score, 50):.1f} |")
+          f"{np.percentile(score, 50):.1f} | {np.percentile(cpu, 50):.1f} |")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=40)
     ap.add_argument("--regions", type=int, default=20)
+    ap.add_argument("--threads", type=int, default=torch.get_num_threads())
     args = ap.parse_args()
+    torch.set_num_threads(args.threads)
     texts = instructions(args.repeats)
     tokenizer = InstructionTokenizer()
     image = load_image(EXAMPLE_IMAGE)           # the bundled example scene and its regions
@@ -92,14 +98,15 @@ def main() -> None:
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, image "
           f"{image.shape[1]}x{image.shape[0]}, {args.regions} regions, {args.repeats} "
           f"instructions, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs\n")
-    print("| model | instruction -> updated page, p50 ms | p95 ms | of which scoring, p50 ms |")
-    print("|---|---|---|---|")
+    print("| model | instruction -> updated page, p50 ms | p95 ms | of which scoring, p50 ms | "
+          "thread CPU, p50 ms |")
+    print("|---|---|---|---|---|")
     try:
         torch.manual_seed(0)
         demo = Scorer(TargetDependentUniter(make_config("demo")), tokenizer)
         scene = Scene(boxes=boxes, image=image)
-        times, scoring, _ = time_page(server, demo, scene, texts)
-        report("demo (256/4/2, CNN crops), fp32", times, scoring)
+        times, cpu, scoring, _ = time_page(server, demo, scene, texts)
+        report("demo (256/4/2, CNN crops), fp32", times, cpu, scoring)
 
         torch.manual_seed(0)
         paper_model = TargetDependentUniter(make_config("paper"))
@@ -111,10 +118,10 @@ def main() -> None:
             if dtype != torch.float32:
                 model.load_state_dict(paper_model.state_dict())
             scorer = Scorer(model, tokenizer, dtype=dtype)
-            times, scoring, probs = time_page(server, scorer, scene, texts)
+            times, cpu, scoring, probs = time_page(server, scorer, scene, texts)
             results[dtype] = np.stack(probs)
             report(f"paper (768/12/2, 2048-d features), {str(dtype).split('.')[1]}", times,
-                   scoring)
+                   cpu, scoring)
         diff = np.abs(results[torch.float32] - results[torch.bfloat16]).max()
         print(f"\nmax |p(bf16) - p(fp32)| over {args.repeats} instructions x {args.regions} "
               f"regions (random weights): {diff:.4f}; load average at the end "

@@ -23,6 +23,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dtype", choices=("float32", "bfloat16"), default="float32",
                    help="bfloat16 scores the paper-size model 2-3x faster on CPUs with bf16 "
                    "units; probabilities move by about 1e-3 (docs/benchmarks.md)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch threads for scoring (default 1: on a busy CPU two threads made "
+                   "each update 20x slower, see docs/benchmarks.md)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default "
                    "127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8080)
@@ -33,6 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     import torch
 
+    torch.set_num_threads(max(1, args.threads))
     from core_model import Scorer
     from core_model.checkpoint import CheckpointError
     from core_model.scene import SceneError
