@@ -28,6 +28,7 @@ from .ipot import ot_distance
 from .model import Batch, TargetDependentUniter
 from .pfnpic import load_split
 from .samples import label_regions, stable_seed
+from .text_init import apply_word_init
 from .tokenizer import InstructionTokenizer
 
 TASKS = ("itm", "mlm", "mrfr", "mrc")
@@ -284,7 +285,9 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
     tokenizer = InstructionTokenizer(max_len=model_config.max_text_len)
     torch.manual_seed(cfg.seed)
     corpus = PretrainCorpus(roots, model_config, tokenizer, seed=cfg.data_seed, progress=progress)
-    model = Pretrainer(TargetDependentUniter(model_config), len(corpus.kinds))
+    backbone = TargetDependentUniter(model_config)
+    apply_word_init(backbone, tokenizer)
+    model = Pretrainer(backbone, len(corpus.kinds))
     optimizer = make_optimizer(model, cfg)
     step = 0
     if resume:

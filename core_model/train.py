@@ -27,6 +27,7 @@ from .config import ModelConfig
 from .dataset import MLUFIDataset, training_order
 from .evaluate import confusion, predict
 from .model import TargetDependentUniter
+from .text_init import apply_word_init
 from .tokenizer import InstructionTokenizer
 
 STATE_FILE = "trainer_state.pt"
@@ -118,6 +119,8 @@ def initial_model(model_config: ModelConfig, cfg: TrainConfig,
     model = build_model(model_config)
     if cfg.init:
         init_from(model, cfg.init, tokenizer)
+    else:
+        apply_word_init(model, tokenizer)
     return model
 
 
