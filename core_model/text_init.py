@@ -7,6 +7,7 @@ factorised 64-d one) takes the leading principal components.
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import torch
@@ -25,22 +26,28 @@ def pretrained_word_table(source: str, dim: int, tokenizer: InstructionTokenizer
     """[vocab, dim] word embeddings from `source` (DEFAULT_TOKENIZER or a BERT-style folder with
     model.safetensors), projected onto their top `dim` principal components and scaled to the
     init's standard deviation, so the rest of the model sees the scale it was built for."""
-    from safetensors import safe_open
     folder = default_tokenizer_path() if source == DEFAULT_TOKENIZER else Path(source)
-    weights = folder / "model.safetensors"
-    if not weights.is_file():
-        raise WordInitError(f"word_init {source!r}: no model.safetensors in {folder}")
     source_tokenizer = InstructionTokenizer(folder)
     if source_tokenizer.fingerprint() != tokenizer.fingerprint():
         raise WordInitError(f"word_init {source!r} has another vocabulary than the tokenizer "
                             f"{tokenizer.name}")
+    return _principal_table(str(folder), dim, std).clone()
+
+
+@functools.lru_cache(maxsize=4)
+def _principal_table(folder: str, dim: int, std: float) -> torch.Tensor:
+    from safetensors import safe_open
+    folder = Path(folder)
+    weights = folder / "model.safetensors"
+    if not weights.is_file():
+        raise WordInitError(f"no model.safetensors in {folder} to start the word table from")
     with safe_open(str(weights), "pt") as f:
         if WORD_TABLE not in f.keys():
             raise WordInitError(f"{weights} has no {WORD_TABLE}")
         table = f.get_tensor(WORD_TABLE).float()
     if dim > table.shape[1]:
-        raise WordInitError(f"word_init {source!r} has {table.shape[1]}-d embeddings; the model "
-                            f"wants {dim}")
+        raise WordInitError(f"{weights} has {table.shape[1]}-d embeddings; the model wants "
+                            f"{dim}")
     centred = table - table.mean(0)
     if dim < table.shape[1]:
         _, _, v = torch.linalg.svd(centred, full_matrices=False)
