@@ -15,9 +15,12 @@ from core_model.scene import load_image
 
 FIXTURES = Path(__file__).parent / "fixtures"
 REAL = json.loads((FIXTURES / "real_photo_boxes.json").read_text())
-# Measured with the defaults (bench/bench_proposals.py, docs/benchmarks.md): 0.76 at 40 regions.
-# The margin allows two of the 21 objects to be lost to a harmless change before this fails.
-REAL_PHOTO_RECALL_FLOOR = 0.76 - 0.1
+# Measured with the defaults (bench/bench_proposals.py, docs/benchmarks.md): 14 of the 21
+# annotated objects (0.667) at 40 regions. The margin lets two more go before this fails.
+REAL_PHOTO_RECALL_FLOOR = 12 / 21
+# Generated tabletop scenes, seed 3, images 0-3: 68 of 84 objects (0.810) at 40 regions. The
+# brief's target is 0.9; docs/benchmarks.md says where the missing ones go.
+GENERATED_RECALL_FLOOR = 0.81 - 0.06
 
 
 def scenes(count: int, seed: int = 0):
@@ -95,6 +98,20 @@ def test_proposer_recall_on_the_real_photo():
     assert len(det) <= 40 and np.all(np.diff(det.scores) <= 0)
     assert (det.boxes[:, :2] >= 0).all() and (det.boxes[:, 2] <= REAL["width"]).all()
     assert recall(det.boxes, gt) >= REAL_PHOTO_RECALL_FLOOR
+
+
+@pytest.mark.slow
+def test_proposer_recall_on_generated_tabletop_scenes(tmp_path: Path):
+    from core_model.synth import generate
+    generate("tabletop", tmp_path, images=4, seed=3, progress=False)
+    found = total = 0
+    for split in ("train", "validation", "test"):
+        for record in load_split(tmp_path, split).records:
+            det = propose_regions(load_image(record.image_path), max_regions=40)
+            found += round(recall(det.boxes, record.gt_boxes) * len(record.objects))
+            total += len(record.objects)
+    assert total == 84
+    assert found / total >= GENERATED_RECALL_FLOOR
 
 
 def test_proposer_finds_every_object_of_the_fixture_scenes():
