@@ -2,6 +2,7 @@
 
 Interactive mode: one scene (from the command line, or uploaded into a tab), an instruction box
 that rescores as the user types, boxes coloured by p(target), and the attention panel.
+PageApp is the server either mode runs on (dataset mode's page is in dataset_mode.py).
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import viser
 import viser._messages
@@ -209,27 +211,34 @@ class InteractivePage:
         self.status.content = text_html(line)
 
 
-class ViewerApp:
-    """The server. Every connecting tab gets its own InteractivePage on `client.gui` and
-    `client.scene`, so two people never see each other's instruction or selection."""
+class Page(Protocol):
+    def close(self) -> None: ...
 
-    def __init__(self, scorer: Scorer, start: StartScene, host: str = "127.0.0.1",
-                 port: int = 8080):
-        self.scorer, self.start_scene = scorer, start
-        self.scoring_lock = threading.Lock()
-        self.pages: dict[int, InteractivePage] = {}
-        scorer.prepare(start.scene)   # a scene this model cannot read fails now, not per tab
-        self.server = viser.ViserServer(host=host, port=port, label="tdu-viewer", verbose=False)
-        if self.server.get_port() != port:
-            actual = self.server.get_port()
-            self.server.stop()
-            raise PortTaken(f"port {port} is in use (viser would have moved to {actual}); pass "
-                            f"another --port")
-        # Any tab could otherwise ask viser to open a public tunnel through share.viser.studio.
-        self.server._websock_server.unregister_handler(viser._messages.ShareUrlRequest)
-        self.server.scene.set_up_direction("-y")   # image rows run down the screen
-        self.server.gui.configure_theme(control_width="large", show_share_button=False,
-                                        show_logo=False)
+
+def open_server(host: str, port: int) -> viser.ViserServer:
+    """viser on exactly `port` (PortTaken otherwise), with the share tunnel switched off and
+    the scene set up for an image whose rows run down the screen."""
+    server = viser.ViserServer(host=host, port=port, label="tdu-viewer", verbose=False)
+    if server.get_port() != port:
+        actual = server.get_port()
+        server.stop()
+        raise PortTaken(f"port {port} is in use (viser would have moved to {actual}); pass "
+                        f"another --port")
+    # Any tab could otherwise ask viser to open a public tunnel through share.viser.studio.
+    server._websock_server.unregister_handler(viser._messages.ShareUrlRequest)
+    server.scene.set_up_direction("-y")
+    server.gui.configure_theme(control_width="large", show_share_button=False, show_logo=False)
+    return server
+
+
+class PageApp:
+    """A server on which every connecting tab gets its own page, built on `client.gui` and
+    `client.scene` by `make_page`, so two people never see each other's state."""
+
+    def __init__(self, make_page: Callable[[viser.ClientHandle], Page], host: str, port: int):
+        self.make_page = make_page
+        self.pages: dict[int, Page] = {}
+        self.server = open_server(host, port)
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
 
@@ -238,12 +247,7 @@ class ViewerApp:
         return f"http://{self.server.get_host()}:{self.server.get_port()}/"
 
     def _connect(self, client: viser.ClientHandle) -> None:
-        page = InteractivePage(client.gui, client.scene, self.scorer, self.start_scene,
-                               self.scoring_lock,
-                               notify=lambda t, b: client.add_notification(
-                                   t, b, color="red", auto_close_seconds=8),
-                               camera=client.camera)
-        self.pages[client.client_id] = page
+        self.pages[client.client_id] = self.make_page(client)
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         page = self.pages.pop(client.client_id, None)
@@ -252,3 +256,24 @@ class ViewerApp:
 
     def stop(self) -> None:
         self.server.stop()
+
+
+def red_notice(client: viser.ClientHandle) -> Callable[[str, str], None]:
+    return lambda title, body: client.add_notification(title, body, color="red",
+                                                       auto_close_seconds=8)
+
+
+class ViewerApp(PageApp):
+    """Interactive mode: every tab starts on the command line's scene."""
+
+    def __init__(self, scorer: Scorer, start: StartScene, host: str = "127.0.0.1",
+                 port: int = 8080):
+        self.scorer, self.start_scene = scorer, start
+        self.scoring_lock = threading.Lock()
+        scorer.prepare(start.scene)   # a scene this model cannot read fails now, not per tab
+        super().__init__(self._page, host, port)
+
+    def _page(self, client: viser.ClientHandle) -> InteractivePage:
+        return InteractivePage(client.gui, client.scene, self.scorer, self.start_scene,
+                               self.scoring_lock, notify=red_notice(client),
+                               camera=client.camera)

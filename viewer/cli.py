@@ -1,4 +1,5 @@
-"""`tdu-viewer`: open a scene in the browser and see what the model makes of an instruction."""
+"""`tdu-viewer`: open a scene in the browser and see what the model makes of an instruction
+(interactive mode), or step through a split's predictions and label the failures (--data)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,10 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .app import PageApp
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
@@ -13,13 +18,32 @@ LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="tdu-viewer", description="Interactive debugger for Target-dependent UNITER: type "
-        "an instruction, see p(target) on every candidate box and the attention behind it.")
+        "an instruction, see p(target) on every candidate box and the attention behind it.",
+        epilog="Dataset mode keys (not while a text field has focus: press Tab or click "
+        "outside it first): N next, P previous; with --labels, 1-5 choose ER, AE, OOV, IVI, OCE and "
+        "Enter saves. Nothing is saved until Save or Enter; the suggested category is only "
+        "preselected.")
     p.add_argument("--image", type=Path, help="scene image (PNG/JPEG); default: the bundled "
                    "example scene")
     p.add_argument("--regions", type=Path, help="JSON with 'boxes' [[x1,y1,x2,y2], ...], "
                    "optional 'features' (.npz path) and 'instructions'; default: proposed boxes")
     p.add_argument("--checkpoint", type=Path, help="checkpoint folder; default: the shipped "
                    "demo model ($TDU_CHECKPOINT overrides it)")
+    d = p.add_argument_group("dataset mode", "step through a split's predictions: target box "
+                             "green, scored candidate blue, filtered by confusion cell")
+    d.add_argument("--data", type=Path, help="dataset folder (as for tdu eval); opens dataset "
+                   "mode")
+    d.add_argument("--split", default="test", choices=["train", "validation", "test"])
+    d.add_argument("--predictions", type=Path, help="a `tdu eval` predictions file of this "
+                   "checkpoint; default: compute them on start")
+    d.add_argument("--size", default="paper", help="samples when computing predictions: paper, "
+                   "all or a count (as tdu eval)")
+    d.add_argument("--data-seed", type=int, default=None, help="seed of the simulated detector "
+                   "(default: the checkpoint's training one)")
+    d.add_argument("--features", type=Path, help="folder of per-image .npz region features")
+    d.add_argument("--failures", action="store_true", help="show only failures (FP and FN)")
+    d.add_argument("--labels", type=Path, help="label store (.sqlite, created if missing): "
+                   "label each failure with ER/AE/OOV/IVI/OCE; needs --failures")
     p.add_argument("--dtype", choices=("float32", "bfloat16"), default="float32",
                    help="bfloat16 scores the paper-size model 2-3x faster on CPUs with bf16 "
                    "units; probabilities move by about 1e-3 (docs/benchmarks.md)")
@@ -44,6 +68,13 @@ def main(argv: list[str] | None = None) -> int:
     from .app import PortTaken, StartScene, ViewerApp
     from .regions import scene_from_files
 
+    if args.data is not None:
+        return serve_dataset(args)
+    named = [f"--{n}" for n in ("predictions", "failures", "labels") if getattr(args, n)]
+    if named:
+        print(f"tdu-viewer: {' '.join(named)} belong to dataset mode: pass --data DIR",
+              file=sys.stderr)
+        return 2
     if args.regions is not None and args.image is None:
         print("tdu-viewer: --regions needs --image (the boxes are in that image's pixels)",
               file=sys.stderr)
@@ -59,10 +90,70 @@ def main(argv: list[str] | None = None) -> int:
     except (CheckpointError, SceneError, PortTaken, OSError) as exc:
         print(f"tdu-viewer: {exc}", file=sys.stderr)
         return 2
-    if args.host not in LOCAL_HOSTS:
-        print(f"WARNING: listening on {args.host}: anyone who can reach this machine on that "
-              f"network can use the viewer and upload images to it.", file=sys.stderr)
-    print(f"tdu-viewer: serving {name} ({len(scene)} regions) at {app.url}", flush=True)
+    return serve(app, args.host, f"{name} ({len(scene)} regions)")
+
+
+def serve_dataset(args: argparse.Namespace) -> int:
+    """Dataset mode: load the split and predictions once, then serve a page per tab."""
+    import torch
+
+    from core_model import Scorer
+    from core_model.checkpoint import CheckpointError
+    from core_model.dataset import DataConfigError
+    from core_model.paths import default_checkpoint
+    from core_model.scene import SceneError
+    from recordings.labels import LabelStore, LabelStoreError
+    from recordings.source import SourceError
+
+    from .app import PortTaken
+    from .browse import BrowseError
+    from .dataset_mode import DatasetApp
+    from .samples import DataSource
+
+    if args.image is not None or args.regions is not None:
+        print("tdu-viewer: --image/--regions belong to interactive mode; --data opens dataset "
+              "mode", file=sys.stderr)
+        return 2
+    if args.labels is not None and not args.failures:
+        print("tdu-viewer: --labels labels failures: pass --failures with it", file=sys.stderr)
+        return 2
+    if args.size not in ("paper", "all") and not args.size.isdigit():
+        print(f"tdu-viewer: --size is paper, all or a count, not {args.size!r}", file=sys.stderr)
+        return 2
+    try:
+        checkpoint = args.checkpoint or default_checkpoint()
+        scorer = Scorer.from_checkpoint(checkpoint, dtype=getattr(torch, args.dtype))
+        labels = LabelStore(args.labels) if args.labels else None
+        source = DataSource.open(scorer, checkpoint, args.data, args.split,
+                                 predictions=args.predictions,
+                                 size=None if args.size == "all" else args.size,
+                                 data_seed=args.data_seed, features=args.features)
+        app = DatasetApp(source, failures=args.failures, labels=labels, host=args.host,
+                         port=args.port)
+    except (CheckpointError, DataConfigError, SceneError, SourceError, LabelStoreError,
+            BrowseError, PortTaken, OSError) as exc:
+        print(f"tdu-viewer: {exc}", file=sys.stderr)
+        return 2
+    made_by = {str(Path(r["checkpoint"]).resolve()) for r in source.predictions
+               if r.get("checkpoint")} - {str(checkpoint.resolve())}
+    if args.predictions and made_by:
+        print(f"warning: {args.predictions} was made with checkpoint {min(made_by)}, this page "
+              f"scores with {checkpoint}: it flags samples whose p differs", file=sys.stderr)
+    what = "failures" if args.failures else "predictions"
+    shown = sum(r["outcome"] in ("FP", "FN") for r in source.predictions) if args.failures \
+        else len(source.predictions)
+    return serve(app, args.host, f"{args.split} of {args.data}: {shown} {what}"
+                 + (f", labels in {args.labels}" if labels else ""),
+                 "see the samples and write labels" if labels else "see the samples")
+
+
+def serve(app: PageApp, host: str, what: str, power: str = "use the viewer and upload images to it"
+          ) -> int:
+    """Print where the page is and serve it until Ctrl-C."""
+    if host not in LOCAL_HOSTS:
+        print(f"WARNING: listening on {host}: anyone who can reach this machine on that "
+              f"network can {power}.", file=sys.stderr)
+    print(f"tdu-viewer: serving {what} at {app.url}", flush=True)
     try:
         while True:
             time.sleep(3600)

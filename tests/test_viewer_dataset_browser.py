@@ -1,0 +1,97 @@
+"""`tdu-viewer --data ... --failures --labels ...` in headless Chromium: keys and buttons step
+and label, and the label the page says it saved is the row in SQLite."""
+
+import shutil
+import signal
+import socket
+import sqlite3
+import subprocess
+import sys
+import time
+
+import pytest
+
+from core_model.evaluate import read_predictions
+
+from .test_viewer_browser import ARGS, CHROMIUM, wait_for
+from .test_viewer_dataset import one_thread, run  # noqa: F401  (module fixtures)
+
+pytestmark = pytest.mark.browser
+NOTE_INPUT = "xpath=//label[normalize-space()='Note']/ancestor::*[.//input][1]//input"
+
+
+def rows(path) -> list[tuple]:
+    if not path.exists():
+        return []
+    with sqlite3.connect(path) as conn:
+        return conn.execute("SELECT sample_id, category, note, client FROM label_events "
+                            "ORDER BY id").fetchall()
+
+
+@pytest.fixture()
+def served(run, tmp_path):  # noqa: F811
+    """The labelling page as a user starts it, and the failures in the order it shows them."""
+    data, ckpt, preds = run
+    labels = tmp_path / "labels.sqlite"
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "viewer.cli", "--data", str(data), "--split",
+                             "test", "--checkpoint", str(ckpt), "--predictions", str(preds),
+                             "--failures", "--labels", str(labels), "--port", str(port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()
+    while line and "tdu-viewer: serving" not in line:
+        line = proc.stdout.readline()
+    assert f"http://127.0.0.1:{port}/" in line, proc.stderr.read()
+    failures = [r for r in read_predictions(preds) if r["outcome"] in ("FP", "FN")]
+    yield f"http://127.0.0.1:{port}/", labels, failures
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=60)
+
+
+def test_label_failures_with_keys_and_buttons(served):
+    if shutil.which(CHROMIUM) is None:
+        pytest.fail(f"browser tests need Debian's chromium at {CHROMIUM}")
+    from playwright.sync_api import sync_playwright
+    url, labels, failures = served
+    first, second = failures[0]["id"], failures[1]["id"]
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        page = browser.new_page(viewport={"width": 1500, "height": 950})
+        page.goto(url)
+        page.get_by_role("button", name="Save label (Enter)").wait_for(timeout=60_000)
+
+        def showing(sample_id: str) -> bool:
+            return f"<b>{sample_id}</b> in " in page.content()
+
+        assert wait_for(lambda: showing(first))
+        assert f"1 of {len(failures)}" in page.content()
+        page.keyboard.press("n")                                 # next
+        assert wait_for(lambda: showing(second)), "N did not step"
+        page.keyboard.press("2")                                 # AE
+        assert wait_for(lambda: "<b>AE</b> chosen, <b>not saved</b>" in page.content())
+        assert rows(labels) == []
+        page.keyboard.press("Enter")                             # save
+        assert wait_for(lambda: f"Saved <b>AE</b> for {second}" in page.content())
+        [(sample, category, note, client)] = rows(labels)
+        assert (sample, category, note) == (second, "AE", "")
+        assert client.startswith("tdu-viewer tab ")
+        assert wait_for(lambda: f"1 of {len(failures)}</span> failures labelled"
+                        in page.content())
+
+        page.get_by_role("button", name="Previous (P)").click()
+        assert wait_for(lambda: showing(first))
+        page.get_by_role("button", name="3 · OOV: Out-of-vocabulary word").click()
+        note = page.locator(NOTE_INPUT)
+        note.click()
+        note.press_sequentially("no pun", delay=20)              # keys in a field: no hotkeys
+        time.sleep(0.5)
+        assert showing(first)
+        page.get_by_role("button", name="Save label (Enter)").click()
+        assert wait_for(lambda: f"Saved <b>OOV</b> for {first}" in page.content())
+        assert rows(labels)[1][:3] == (first, "OOV", "no pun")
+        page.keyboard.press("Enter")          # focus on the Save button: still one save
+        assert wait_for(lambda: "Already saved" in page.content())
+        assert len(rows(labels)) == 2
+        browser.close()

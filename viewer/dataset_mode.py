@@ -1,0 +1,300 @@
+"""Dataset mode: step through a split's predictions, and label the failures.
+
+Each tab has its own Browser (cell, order, position), its own Session (the shown sample's scene
+scored with its instruction, for the boxes and the attention panel) and, when labelling, its own
+Labeller (pending choice per sample). Every event takes the page's lock; scoring also takes the
+app's scoring lock, so one forward pass runs at a time.
+
+Keys (viser commands with hotkeys; they also appear in the command palette, Ctrl/Cmd+K): N next,
+P previous, and when labelling 1-5 the categories in Table III's order and Enter to save. viser
+ignores hotkeys while a text field has focus (typing a note never steps), so after typing a
+note press Tab (to the Save button) or click outside the field before using them.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import threading
+from collections.abc import Callable
+
+import numpy as np
+import viser
+
+from core_model.evaluate import confusion
+from recordings.labels import LabelStore, LabelStoreError
+from recordings.suggest import CATEGORIES, DESCRIPTIONS
+
+from .app import PageApp, red_notice
+from .browse import CELLS, FAILURE_CELLS, SORTS, BrowseError, Browser, in_cell
+from .labelling import Labeller
+from .samples import DataSource, SampleView
+from .state import Session
+from .views import AttentionPanel, ImageView, error_html, esc, pieces_html, text_html
+
+STEP, PREVIOUS, NEXT = "Step", "Previous (P)", "Next (N)"
+
+
+def command(gui: viser.GuiApi, label: str, hotkey: str, fn: Callable[[], object]) -> None:
+    """A command-palette entry with a hotkey (viser's only keyboard events)."""
+    gui.add_command(label, hotkey=hotkey).on_trigger(lambda _: fn())
+
+
+def cell_label(browser: Browser, cell: str) -> str:
+    name = "failures (FP + FN)" if cell == "failures" else cell
+    return f"{name}: {browser.count(cell)}"
+
+
+class DatasetPage:
+    """One tab of dataset mode (with `labeller`: the failure labelling page)."""
+
+    def __init__(self, gui: viser.GuiApi, scene_api: viser.SceneApi, source: DataSource,
+                 scoring_lock: threading.Lock, *, failures: bool = False,
+                 labeller: Labeller | None = None,
+                 notify: Callable[[str, str], None] = lambda title, body: None,
+                 camera: viser.CameraHandle | None = None):
+        self.lock = threading.RLock()
+        self.source, self.labeller, self.notify, self.camera = source, labeller, notify, camera
+        self.browser = Browser(source.predictions, FAILURE_CELLS if failures else CELLS)
+        self.view = SampleView(source, Session(source.scorer, scoring_lock))
+        self.quiet = False      # set while the server itself changes a dropdown
+        cfg = source.scorer.config
+
+        self.image = ImageView(scene_api, self._clicked)
+        gui.main_panel.dock_right()
+        gui.main_panel.set_width(400)
+        side = gui.add_panel()
+        with side.add_tab("Attention"):
+            self.attention = AttentionPanel(gui, cfg.num_layers, cfg.num_heads,
+                                            self.view.session.options, self._attention_changed)
+        side.dock_left()
+        side.set_width(430)
+        self.summary = gui.add_html(self._summary_html())
+        self.status = gui.add_html("")
+        with gui.add_folder("Samples"):
+            self.labels_of = {cell_label(self.browser, c): c for c in self.browser.cells}
+            self.cell = gui.add_dropdown("Show", list(self.labels_of))
+            self.order = gui.add_dropdown("Order", list(SORTS))
+            self.step_buttons = gui.add_button_group(STEP, (PREVIOUS, NEXT))
+            self.goto = gui.add_text("Sample id", "", hint="an id from the predictions file")
+            self.go = gui.add_button("Go to id")
+            self.nav = gui.add_html("")
+        self.cell.on_update(lambda _: self._quietly(self.set_cell,
+                                                    self.labels_of[self.cell.value]))
+        self.order.on_update(lambda _: self._quietly(self.set_sort, self.order.value))
+        self.step_buttons.on_click(lambda e: self.step(-1 if e.target.value == PREVIOUS else 1))
+        self.go.on_click(lambda _: self.go_to(self.goto.value))
+        with gui.add_folder("Instruction"):
+            self.instruction = gui.add_html("")
+        command(gui, "Next sample", "N", lambda: self.step(1))
+        command(gui, "Previous sample", "P", lambda: self.step(-1))
+        if labeller is not None:
+            self.failure_keys = [source.key(r) for r in source.predictions
+                                 if in_cell(r, "failures")]
+            with gui.add_folder("Label"):
+                self._label_controls(gui)
+        self.show()
+        if camera is not None:
+            self._fit_camera()
+            camera.on_update(self._camera_moved)
+
+    def _label_controls(self, gui: viser.GuiApi) -> None:
+        self.suggested = gui.add_html("")
+        self.category_buttons = {}
+        for i, c in enumerate(CATEGORIES, 1):
+            button = gui.add_button(f"{i} · {c}: {DESCRIPTIONS[c]}")
+            button.on_click(lambda _, c=c: self.choose(c))
+            self.category_buttons[c] = button
+            command(gui, f"Label {c} ({DESCRIPTIONS[c]})", str(i), lambda c=c: self.choose(c))
+        self.note = gui.add_text("Note", "", hint="free text saved with the label")
+        self.note.on_update(lambda _: self.set_note(self.note.value))
+        self.save_button = gui.add_button("Save label (Enter)", color="green")
+        self.save_button.on_click(lambda _: self.save())
+        command(gui, "Save label", "enter", self.save)
+        self.label_status = gui.add_html("")
+        self.progress_bar = gui.add_progress_bar(0.0, color="green")
+        self.progress_text = gui.add_html("")
+
+    # --- events: each takes the lock, changes the state, redraws what changed ---
+    def step(self, delta: int) -> None:
+        with self.lock:
+            if self.browser.step(delta):
+                self.show()
+            else:
+                self.nav.content = text_html(f"<i>{'first' if delta < 0 else 'last'} sample of "
+                                             f"this view</i>")
+
+    def go_to(self, sample_id: str) -> bool:
+        with self.lock:
+            try:
+                self.browser.go_to(sample_id)
+            except BrowseError as exc:
+                self.nav.content = error_html(str(exc))
+                self.notify("Not found", str(exc))
+                return False
+            self.show()
+            return True
+
+    def set_cell(self, cell: str) -> None:
+        with self.lock:
+            try:
+                self.browser.set_cell(cell)
+            except BrowseError as exc:
+                self.nav.content = error_html(str(exc))
+            self._sync_dropdowns()
+            self.show()
+
+    def set_sort(self, sort: str) -> None:
+        with self.lock:
+            self.browser.set_sort(sort)
+            self._sync_dropdowns()
+            self.show()
+
+    def choose(self, category: str) -> None:
+        with self.lock:
+            self.labeller.choose(category)
+            self._show_label()
+
+    def set_note(self, note: str) -> None:
+        with self.lock:
+            if note != self.labeller.choice.note:
+                self.labeller.set_note(note)
+                self._show_label()
+
+    def save(self) -> bool:
+        """Confirm the choice; the page says 'saved' only once the store has it on disk."""
+        with self.lock:
+            lab, pred = self.labeller, self.labeller.prediction
+            try:
+                saved = lab.save()
+            except (LabelStoreError, sqlite3.Error, OSError) as exc:
+                self._show_label(error=f"Not saved: {exc}")
+                self.notify("Label not saved", str(exc))
+                return False
+            if saved is None:
+                self._show_label(notice=f"Already saved: {lab.choice.category}.")
+                return True
+            self._show_label(notice=f"Saved <b>{esc(saved.category)}</b> for {esc(pred['id'])}"
+                             f" at {esc(saved.time[11:19])} UTC.")
+            return True
+
+    def _clicked(self, x: float, y: float) -> None:
+        with self.lock:
+            if self.view.session.pick_at(x, y) is not None:
+                self._draw()
+
+    def _attention_changed(self) -> None:
+        with self.lock:
+            self._draw()
+
+    def _quietly(self, fn: Callable[[str], None], value: str) -> None:
+        if not self.quiet:
+            fn(value)
+
+    def _sync_dropdowns(self) -> None:
+        """Show the browser's cell and order (after a refused change, the old ones)."""
+        self.quiet = True
+        try:
+            self.cell.value = cell_label(self.browser, self.browser.cell)
+            self.order.value = self.browser.sort
+        finally:
+            self.quiet = False
+
+    def close(self) -> None:
+        """The tab went away; nothing of it runs in the background."""
+
+    # --- drawing ---
+    def show(self) -> None:
+        """Score and draw the browser's current sample."""
+        pred = self.browser.current
+        self.view.show(pred)
+        result = self.view.session.result
+        self.attention.set_words(result.encoding)
+        self.instruction.content = text_html(f"&ldquo;{esc(pred['instruction'])}&rdquo;") + \
+            pieces_html(result.encoding)
+        if self.labeller is not None:
+            self.labeller.open(pred, self.view.suggestions()[0])
+            self._show_label()
+        self._draw()
+
+    def _draw(self) -> None:
+        v, s = self.view, self.view.session
+        self.image.show(v.canvas())
+        self.attention.show(s.result, s.selected)
+        b, pred = self.browser, v.prediction
+        truth = "the target" if pred["label"] else "not the target"
+        line = (f"<b>{b.pos + 1} of {len(b.order)}</b> ({esc(b.cell)}, {esc(b.sort)})<br>"
+                f"<b>{esc(pred['id'])}</b> in {esc(pred['image_file'])}: candidate "
+                f"<b>r{v.candidate}</b> (blue) is {truth} (green); p=<b>{pred['p']:.4f}</b> "
+                f"&rarr; <b class=\"tdu-outcome\">{esc(pred['outcome'])}</b>")
+        if v.mismatch:
+            line += (f'<br><span style="color:#b00">this page scores p={v.p:.4f}: were the '
+                     f'predictions made by another checkpoint?</span>')
+        if s.selected != v.candidate:
+            line += f"<br>attention of <b>region {s.selected}</b> (ringed); step to reset"
+        self.status.content = text_html(line)
+
+    def _summary_html(self) -> str:
+        preds = self.source.predictions
+        m = confusion(np.array([r["label"] for r in preds]), np.array([r["pred"] for r in preds]))
+        return text_html(f'<div style="border-bottom:1px solid #ccc;padding-bottom:3px">'
+                         f"<b>{esc(self.source.split)}</b>: {m['n']} predictions, accuracy "
+                         f"{m['accuracy']:.3f}; TP {m['tp']}, FN {m['fn']}, FP {m['fp']}, "
+                         f"TN {m['tn']}</div>")
+
+    def _show_label(self, notice: str = "", error: str = "") -> None:
+        lab = self.labeller
+        chosen = lab.choice.category
+        first = lab.suggestion
+        self.suggested.content = text_html(
+            f"Suggested: <b>{esc(first.category)}</b> ({esc(DESCRIPTIONS[first.category])}): "
+            f"{esc(first.reason)}")
+        for c, button in self.category_buttons.items():
+            button.color = "indigo" if c == chosen else "gray"
+        if self.note.value != lab.choice.note:
+            self.note.value = lab.choice.note
+        if error:
+            state = error_html(error)
+        elif notice:
+            state = text_html(f'<span class="tdu-saved" style="color:#070">{notice}</span>')
+        elif lab.unsaved:
+            state = text_html(f"<b>{esc(chosen)}</b> chosen, <b>not saved</b>: Save (Enter) "
+                              f"confirms it.")
+        else:
+            state = text_html(f"Labelled <b>{esc(chosen)}</b> ({esc(lab.saved.client or '?')},"
+                              f" {esc(lab.saved.time[:19])} UTC).")
+        self.label_status.content = state
+        done, total = lab.store.progress(self.failure_keys)
+        self.progress_bar.value = 100.0 * done / max(total, 1)
+        self.progress_text.content = text_html(f'<span class="tdu-progress">{done} of {total}'
+                                               f'</span> failures labelled')
+
+    def _fit_camera(self) -> None:
+        self.fitted_aspect = float(self.camera.aspect)
+        self.image.fit_camera(self.camera)
+
+    def _camera_moved(self, camera: viser.CameraHandle) -> None:
+        """Refit when the canvas changes shape, not when the user pans or zooms."""
+        if abs(float(camera.aspect) - self.fitted_aspect) > 0.02:
+            with self.lock:
+                self._fit_camera()
+
+
+class DatasetApp(PageApp):
+    """Dataset mode's server; `labels` (failures only) turns on the labelling controls."""
+
+    def __init__(self, source: DataSource, *, failures: bool = False,
+                 labels: LabelStore | None = None, host: str = "127.0.0.1", port: int = 8080):
+        if labels is not None and not failures:
+            raise ValueError("labelling is of failures: pass failures=True with labels")
+        self.source, self.failures, self.labels = source, failures, labels
+        self.scoring_lock = threading.Lock()
+        first = Browser(source.predictions, FAILURE_CELLS if failures else CELLS).current
+        source.scorer.prepare(source.scene(first))   # a model that cannot read it fails now
+        super().__init__(self._page, host, port)
+
+    def _page(self, client: viser.ClientHandle) -> DatasetPage:
+        labeller = (None if self.labels is None else
+                    Labeller(self.labels, self.source.key, f"tdu-viewer tab {client.client_id}"))
+        return DatasetPage(client.gui, client.scene, self.source, self.scoring_lock,
+                           failures=self.failures, labeller=labeller, notify=red_notice(client),
+                           camera=client.camera)
