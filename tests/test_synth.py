@@ -62,6 +62,7 @@ def scene_of(record: dict) -> SynthScene:
     return SynthScene(record["domain"], image, objects, (), near=near)
 
 
+@pytest.mark.slow          # two spawned worker processes each load the tokenizer
 def test_same_seed_gives_the_same_bytes_with_any_number_of_workers(tmp_path):
     generate("tabletop", tmp_path / "a", 3, seed=5, progress=False)
     generate("tabletop", tmp_path / "b", 3, seed=5, workers=2, progress=False)

@@ -62,7 +62,12 @@ def located(obj: SceneObject, location: tuple[str, str] | None) -> bool:
 
 
 def attribute_matches(scene: SynthScene, mentions) -> list[int]:
-    return [i for i, o in enumerate(scene.objects) if matches(o, mentions)]
+    """Objects whose attributes fit `mentions` (memoised on the scene, which does not change
+    once drawn)."""
+    key = ("attr", tuple(sorted(mentions.items() if isinstance(mentions, dict) else mentions)))
+    if key not in scene.memo:
+        scene.memo[key] = [i for i, o in enumerate(scene.objects) if matches(o, mentions)]
+    return scene.memo[key]
 
 
 def _gap(a: SceneObject, b: SceneObject) -> float:
@@ -91,6 +96,14 @@ def _directional(c: SceneObject, a: SceneObject, axis: int, sign: int, near: flo
 def relation_truth(scene: SynthScene, i: int, relation: tuple[str, tuple[int, ...]]
                    ) -> bool | None:
     """Does object i stand in `relation` to its anchors? True, False or None (unclear)."""
+    key = ("rel", i, relation)
+    if key not in scene.memo:
+        scene.memo[key] = _relation_truth(scene, i, relation)
+    return scene.memo[key]
+
+
+def _relation_truth(scene: SynthScene, i: int, relation: tuple[str, tuple[int, ...]]
+                    ) -> bool | None:
     kind, anchors = relation
     c = scene.objects[i]
     if i in anchors:

@@ -11,7 +11,7 @@ checked against the data:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -62,6 +62,7 @@ class SynthScene:
     objects: list[SceneObject]
     places: tuple[str, ...]                      # every place of this scene, in reading order
     near: float = 20.0                           # "next to" distance in pixels
+    memo: dict = field(default_factory=dict, repr=False, compare=False)  # see `semantics`
 
     @property
     def width(self) -> int:
