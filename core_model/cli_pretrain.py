@@ -32,6 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--save-every", type=int, default=d.save_every)
     p.add_argument("--resume", action="store_true")
     p.add_argument("--stop-at", type=int, default=None)
+    p.add_argument("--threads", type=int, default=None, help="torch threads")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -46,6 +47,9 @@ def parse_mix(text: str) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.threads:
+        import torch
+        torch.set_num_threads(args.threads)
     model_config = make_config(args.config, **parse_overrides(args.set))
     cfg = PretrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                          warmup=args.warmup, mix=parse_mix(args.mix),

@@ -1,5 +1,9 @@
 """UNITER pretraining for Target-dependent UNITER: MLM, MRM (feature regression and soft-label
-classification), ITM with word-region alignment by optimal transport (notes §3).
+classification), ITM with word-region alignment by optimal transport (notes §3), and RAC.
+
+RAC (region attribute classification) stands in for what the paper's Faster R-CNN learnt before
+UNITER ever saw it: Visual Genome's object and attribute classes. It trains the region encoder to
+tell each region's kind and colour (soft labels from its overlap with the annotated objects).
 
 Conditional masking: a step masks one modality only. Each step draws one task by mixing ratio.
 The backbone is saved as an ordinary checkpoint (RUN/backbone) whose two-way head is the ITM
@@ -31,7 +35,7 @@ from .samples import label_regions, stable_seed
 from .text_init import apply_word_init
 from .tokenizer import InstructionTokenizer
 
-TASKS = ("itm", "mlm", "mrfr", "mrc")
+TASKS = ("itm", "mlm", "mrfr", "mrc", "rac")
 THUMBNAIL = 6   # MRFR target for crops: the region's 6x6 colour thumbnail (108 values)
 
 
@@ -46,7 +50,7 @@ class PretrainConfig:
     warmup: float = 0.1
     clip: float = 2.0
     mix: dict[str, float] = field(default_factory=lambda: {"itm": 2, "mlm": 2, "mrfr": 1,
-                                                           "mrc": 1})
+                                                           "mrc": 1, "rac": 2})
     mask_prob: float = 0.15
     itm_hard_negatives: float = 0.5   # share of ITM negatives that are another region of the
     #                                   same image (the fine-tuning task); the rest swap images
@@ -71,10 +75,12 @@ class PretrainCorpus:
 
     def __init__(self, roots: list[str | Path], config: ModelConfig,
                  tokenizer: InstructionTokenizer, *, seed: int = 0, progress: bool = True):
-        from .synth.catalog import KINDS
+        from .synth.catalog import COLOURS, KINDS
         self.kinds = ("background",) + tuple(KINDS)
+        self.colours = ("none",) + tuple(COLOURS)
         self.images: dict[str, ImageRegions] = {}
         self.soft_labels: dict[str, np.ndarray] = {}
+        self.colour_labels: dict[str, np.ndarray] = {}
         self.thumbnails: dict[str, np.ndarray] = {}
         self.pairs: list[Pair] = []
         rng = np.random.default_rng(stable_seed(seed, "corpus"))
@@ -86,7 +92,11 @@ class PretrainCorpus:
                 boxes, conf, features = detect_regions(record, seed)
                 regions = image_regions(record, boxes, conf, features, config)
                 self.images[key] = regions
-                self.soft_labels[key] = self._soft_labels(record, boxes)
+                self.soft_labels[key] = soft_labels(record, boxes, self.kinds,
+                                                    lambda o: o.extra.get("kind"))
+                self.colour_labels[key] = soft_labels(
+                    record, boxes, self.colours,
+                    lambda o: (o.extra.get("attributes") or {}).get("colour"))
                 if config.region_features == "cnn":
                     self.thumbnails[key] = thumbnails(regions.inputs)
                 for obj in record.objects:
@@ -105,17 +115,19 @@ class PretrainCorpus:
         self.mask_id = tokenizer.mask_id
         self.random_ids = tokenizer.random_id_range()
 
-    def _soft_labels(self, record, boxes: np.ndarray) -> np.ndarray:
-        """[K, 1 + kinds]: each region's overlap with each object kind, the rest background."""
-        soft = np.zeros((len(boxes), len(self.kinds)), np.float32)
-        if record.objects:
-            ious = iou_matrix(boxes, record.gt_boxes)
-            for j, obj in enumerate(record.objects):
-                kind = obj.extra.get("kind")
-                if kind in self.kinds:
-                    soft[:, self.kinds.index(kind)] += ious[:, j]
-        soft[:, 0] = np.clip(1 - soft[:, 1:].sum(1), 0, 1)
-        return soft / soft.sum(1, keepdims=True)
+
+
+def soft_labels(record, boxes: np.ndarray, classes: tuple[str, ...], value) -> np.ndarray:
+    """[K, classes]: each region's IoU with each annotated object, summed per class (`value`
+    reads an object's class), the rest on class 0 (background / none)."""
+    soft = np.zeros((len(boxes), len(classes)), np.float32)
+    if record.objects:
+        ious = iou_matrix(boxes, record.gt_boxes)
+        for j, obj in enumerate(record.objects):
+            if value(obj) in classes:
+                soft[:, classes.index(value(obj))] += ious[:, j]
+    soft[:, 0] = np.clip(1 - soft[:, 1:].sum(1), 0, 1)
+    return soft / soft.sum(1, keepdims=True)
 
 
 def thumbnails(crops: np.ndarray) -> np.ndarray:
@@ -128,7 +140,7 @@ class PretrainHeads(nn.Module):
     """MLM (decoder tied to the word table), MRFR (tied to the feature projection when features
     are precomputed), MRC; ITM is the backbone's own two-way head."""
 
-    def __init__(self, backbone: TargetDependentUniter, num_kinds: int):
+    def __init__(self, backbone: TargetDependentUniter, num_kinds: int, num_colours: int):
         super().__init__()
         cfg = backbone.config
         h = cfg.hidden_size
@@ -144,13 +156,15 @@ class PretrainHeads(nn.Module):
         self.mrfr_bias = nn.Parameter(torch.zeros(cfg.feature_dim)) if tied else None
         self.mrc = transform(num_kinds)
         self.region_mask = nn.Parameter(torch.zeros(cfg.feature_dim))
+        self.rac_kind = nn.Linear(cfg.feature_dim, num_kinds)      # on the region encoder's
+        self.rac_colour = nn.Linear(cfg.feature_dim, num_colours)  # output, before any context
 
 
 class Pretrainer(nn.Module):
-    def __init__(self, backbone: TargetDependentUniter, num_kinds: int):
+    def __init__(self, backbone: TargetDependentUniter, num_kinds: int, num_colours: int):
         super().__init__()
         self.backbone = backbone
-        self.heads = PretrainHeads(backbone, num_kinds)
+        self.heads = PretrainHeads(backbone, num_kinds, num_colours)
 
     def mlm_logits(self, hidden: torch.Tensor) -> torch.Tensor:
         words = self.backbone.text_embedder.word.weight
@@ -244,6 +258,18 @@ def task_loss(model: Pretrainer, corpus: PretrainCorpus, task: str, chosen: list
         sign = torch.where(target == 1, 1.0, -1.0)
         return F.cross_entropy(logits.float(), target) + cfg.ot_weight * (sign * distance).mean()
 
+    if task == "rac":
+        keys = sorted({p.image for p in chosen})
+        features = backbone.region_encoder(torch.from_numpy(
+            np.concatenate([corpus.images[k].inputs for k in keys])))
+        loss = 0.0
+        for head, labels in ((model.heads.rac_kind, corpus.soft_labels),
+                             (model.heads.rac_colour, corpus.colour_labels)):
+            target = torch.from_numpy(np.concatenate([labels[k] for k in keys]))
+            loss = loss + F.kl_div(F.log_softmax(head(features).float(), -1), target,
+                                   reduction="batchmean")
+        return loss
+
     batch = pair_batch(corpus, [(p, p.image, p.target) for p in chosen])
     if task == "mlm":
         batch.input_ids, labels = mask_tokens(batch.input_ids, batch.text_mask, cfg.mask_prob,
@@ -287,7 +313,7 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
     corpus = PretrainCorpus(roots, model_config, tokenizer, seed=cfg.data_seed, progress=progress)
     backbone = TargetDependentUniter(model_config)
     apply_word_init(backbone, tokenizer)
-    model = Pretrainer(backbone, len(corpus.kinds))
+    model = Pretrainer(backbone, len(corpus.kinds), len(corpus.colours))
     optimizer = make_optimizer(model, cfg)
     step = 0
     if resume:

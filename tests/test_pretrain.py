@@ -81,7 +81,7 @@ def corpus(tmp_path_factory):
     return make_toy_dataset(tmp_path_factory.mktemp("corpus"), images=(16, 2, 2), seed=5)
 
 
-@pytest.mark.parametrize("task", ["itm", "mlm", "mrfr", "mrc"])
+@pytest.mark.parametrize("task", ["itm", "mlm", "mrfr", "mrc", "rac"])
 def test_each_pretraining_loss_is_finite_and_falls(corpus, tmp_path, task):
     cfg = PretrainConfig(steps=60, batch_size=16, lr=2e-3, warmup=0.1, log_every=10,
                          mix={task: 1}, precision="fp32", save_every=60)
