@@ -109,8 +109,14 @@ def _load_features(path: Path, n: int) -> np.ndarray:
 
 
 def propose_regions(image: np.ndarray) -> np.ndarray:
-    """Candidate boxes (xyxy pixels, best first) for an image that comes without any."""
-    return proposals.propose_regions(image, max_regions=MAX_PROPOSALS).boxes
+    """Candidate boxes (xyxy pixels, best first) for an image that comes without any. An image
+    where the proposer finds nothing (a blank wall) gets the whole image as its one region, so
+    the page still opens and says so in the region count."""
+    boxes = proposals.propose_regions(image, max_regions=MAX_PROPOSALS).boxes
+    if len(boxes) == 0:
+        h, w = image.shape[:2]
+        return np.array([[0, 0, w, h]], np.float32)
+    return boxes
 
 
 def scene_from_files(image: str | Path | None, regions: str | Path | None
