@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import sys
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -74,6 +75,24 @@ def detect_regions(record: ImageRecord, seed: int = 0, features_dir: Path | None
     return det.boxes, det.scores, None
 
 
+def encode_all(texts: list[str], tokenizer: InstructionTokenizer, max_len: int,
+               where: str) -> list[list[int]]:
+    """Word-piece ids of many instructions, with one warning for all the truncated ones."""
+    cache: dict[str, list[int]] = {}
+    truncated = 0
+    for text in texts:
+        if text not in cache:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                encoding = tokenizer.encode(text, max_len)
+            cache[text] = encoding.ids
+            truncated += encoding.truncated
+    if truncated:
+        warnings.warn(f"{where}: {truncated} instructions longer than {max_len} word pieces "
+                      f"were truncated (max_text_len)", stacklevel=3)
+    return [cache[t] for t in texts]
+
+
 def image_regions(record: ImageRecord, boxes: np.ndarray, conf: np.ndarray,
                   features: np.ndarray | None, config: ModelConfig) -> ImageRegions:
     """What the model reads of an image's regions: crops for the CNN, else the features."""
@@ -131,11 +150,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
         self.regions = {name: image_regions(self.records[name], *detections[name], config)
                         for name in tqdm(used, desc=f"regions {split}", disable=not progress,
                                          leave=False)}
-        cache: dict[str, list[int]] = {}
-        for s in self.samples:
-            if s.instruction not in cache:
-                cache[s.instruction] = tokenizer.encode(s.instruction, config.max_text_len).ids
-        self.token_ids = [cache[s.instruction] for s in self.samples]
+        self.token_ids = encode_all([s.instruction for s in self.samples], tokenizer,
+                                    config.max_text_len, f"{root} {split}")
         self.pad_id = tokenizer.pad_id
 
     def __len__(self) -> int:

@@ -1,0 +1,38 @@
+"""`tdu experiment table2` end to end on a tiny budget: every method trains, the report has
+every cell, and a second invocation reads the finished runs instead of retraining them."""
+
+import re
+from dataclasses import replace
+
+import pytest
+
+from core_model.experiment import METHODS, ExperimentConfig, run_table2
+
+from .test_train import MICRO
+
+
+@pytest.mark.slow
+def test_table2_runs_every_method_and_writes_the_report(tmp_path, monkeypatch):
+    import core_model.experiment as experiment
+    real_make_config = experiment.make_config
+    monkeypatch.setattr(experiment, "make_config",
+                        lambda name, **kw: real_make_config(name, **{**MICRO, **kw}))
+    report = tmp_path / "results.md"
+    report.write_text("# Results\n\nkept by hand\n")
+    cfg = replace(ExperimentConfig(), domains=("room",), seeds=2, steps=4, eval_every=4,
+                  batch_size=8, pretrain_steps=3, data_root=tmp_path / "data",
+                  out=tmp_path / "runs", report=report, images={"room": 16},
+                  pretrain_images={"room": 6},
+                  sizes={"room": {"train": 40, "validation": 16, "test": 16}}, workers=1)
+    run_table2(cfg, "tdu experiment table2 (test)", progress=False)
+    text = report.read_text()
+    assert text.startswith("# Results\n\nkept by hand\n")
+    for method in METHODS.values():
+        row = next(line for line in text.splitlines() if line.startswith(f"| {method.label} |"))
+        assert re.search(r"\| \d+\.\d ± \d+\.\d \|$", row), row
+    assert "| TP |" in text and "| all |" in text
+    finished = sorted(p.stat().st_mtime for p in (tmp_path / "runs").rglob("summary.json"))
+    run_table2(cfg, "tdu experiment table2 (test)", progress=False)
+    assert sorted(p.stat().st_mtime for p in (tmp_path / "runs").rglob("summary.json")) == finished
+    assert text.count("<!-- table2:start -->") == 1
+    assert report.read_text().count("<!-- table2:start -->") == 1
