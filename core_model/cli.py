@@ -15,6 +15,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("core_model.cli_eval", "accuracy, confusion matrix, accuracy by instruction kind"),
     "pretrain": ("core_model.cli_pretrain", "UNITER pretraining: MLM, MRM, ITM + OT alignment"),
     "experiment": ("core_model.cli_experiment", "Table II: baselines and ablations, several seeds"),
+    "record": ("recordings.cli_record", "a Rerun recording of the failures on a split"),
+    "labels": ("recordings.cli_labels", "Table III from a label store; export the labels"),
 }
 
 

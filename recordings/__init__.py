@@ -1,0 +1,1 @@
+"""Recordings of failures (Rerun .rrd), suggested error categories and the label store."""

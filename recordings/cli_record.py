@@ -1,0 +1,91 @@
+"""`tdu record`: a Rerun recording of a checkpoint's failures (or all predictions) on a split."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--checkpoint", required=True, help="checkpoint folder (e.g. RUN/best)")
+    p.add_argument("--data", required=True, help="the dataset folder `tdu eval` read")
+    p.add_argument("--split", default="test", choices=["train", "validation", "test"])
+    p.add_argument("--only", default="failures", choices=["failures", "all"],
+                   help="failures: FP and FN, as in the paper's error analysis (default)")
+    p.add_argument("--predictions", default=None,
+                   help="a `tdu eval` predictions file; default: compute them here")
+    p.add_argument("--size", default="paper",
+                   help="samples when computing predictions: paper, all or a count (as tdu eval)")
+    p.add_argument("--data-seed", type=int, default=None,
+                   help="seed of the simulated detector (default: the checkpoint's training one)")
+    p.add_argument("--features", default=None, help="folder of per-image .npz region features")
+    p.add_argument("--labels", default=None,
+                   help="label store (.sqlite): show each sample's labelled category and note")
+    p.add_argument("--jpeg-quality", type=int, default=80)
+    p.add_argument("--max-side", type=int, default=640,
+                   help="scale larger images down to this many pixels (boxes stay exact)")
+    p.add_argument("-o", "--out", required=True, help="the .rrd file to write")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from core_model.checkpoint import CheckpointError
+    from core_model.dataset import DataConfigError
+    from core_model.scene import SceneError
+    from core_model.scorer import Scorer
+    from core_model.tokenizer import TokenizerError
+
+    from .labels import LabelKey, LabelStore, LabelStoreError
+    from .record import Budget, write_recording
+    from .source import (
+        SourceError,
+        cases,
+        compute_predictions,
+        load_predictions,
+        open_split,
+        select,
+    )
+
+    out = Path(args.out)
+    if out.suffix != ".rrd":
+        print(f"tdu record: the output must be a .rrd file, not {out}", file=sys.stderr)
+        return 2
+    try:
+        budget = Budget(args.jpeg_quality, args.max_side)
+    except ValueError as exc:
+        print(f"tdu record: {exc}", file=sys.stderr)
+        return 2
+    try:
+        labels = LabelStore(args.labels, create=False) if args.labels else None
+        scorer = Scorer.from_checkpoint(args.checkpoint)
+        size = None if args.predictions or args.size == "all" else args.size
+        dataset = open_split(scorer, args.data, args.split, size=size, data_seed=args.data_seed,
+                             features=args.features, progress=not args.quiet)
+        predictions = (load_predictions(args.predictions, dataset) if args.predictions
+                       else compute_predictions(scorer, dataset, args.checkpoint))
+        chosen = select(predictions, args.only)
+        summary = write_recording(
+            out, scorer, cases(dataset, chosen), total=len(chosen), labels=labels,
+            key=lambda r: LabelKey.of(args.data, args.split, r["id"], args.checkpoint),
+            budget=budget, name=f"{Path(args.checkpoint).name} {args.split} {args.only}",
+            properties={"checkpoint": Path(args.checkpoint).resolve(),
+                        "data": Path(args.data).resolve(), "split": args.split,
+                        "only": args.only}, progress=not args.quiet)
+    except (CheckpointError, DataConfigError, SceneError, SourceError, LabelStoreError,
+            TokenizerError, OSError) as exc:
+        print(f"tdu record: {exc}", file=sys.stderr)
+        return 2
+    failures = sum(r["outcome"] in ("FP", "FN") for r in predictions)
+    print(f"recorded {summary.samples} of {len(predictions)} predictions ({failures} failures) "
+          f"to {out}: {summary.bytes / 1e6:.2f} MB, {summary.kb_per_sample:.0f} KB per sample, "
+          f"{summary.samples / max(summary.seconds, 1e-9):.1f} samples/s")
+    if summary.mismatched:
+        print(f"warning: for {len(summary.mismatched)} samples (e.g. {summary.mismatched[0]}) "
+              f"the scene's p differs from the predictions file's: was it made by another "
+              f"checkpoint?", file=sys.stderr)
+    print(f"browse it:  rerun {out}\n"
+          f"or in a browser on this machine:  rerun --serve-web --bind 127.0.0.1 "
+          f"--web-viewer-port 9090 --port 9876 {out}\n"
+          f"  then open http://127.0.0.1:9090/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9876%2Fproxy")
+    return 0

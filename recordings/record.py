@@ -1,0 +1,222 @@
+"""Write a Rerun recording (.rrd) of a checkpoint's predictions: one `sample` step each.
+
+Per step: the image (JPEG) with every candidate box coloured by its p for this instruction, the
+target box green and the scored candidate blue (the paper's Fig. 5 convention); the instruction
+with its word pieces and OOV marks; p, label and outcome; the candidate's word x region
+attention for every layer and head (fp16) with its mean and rollout drawn as labelled heatmaps;
+the suggested error category and, given a label store, the person's label.
+
+The whole scene is scored once per sample (one batch), so the boxes show what the model thinks
+of every region, not only of the scored candidate.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import rerun as rr
+from tqdm import tqdm
+
+from core_model.attention import word_to_regions
+from core_model.scorer import Scorer, ScoreResult
+from core_model.tokenizer import Encoding
+from viewer.render import colours, heatmap
+
+from . import blueprint as bp
+from .labels import Label, LabelKey, LabelStore
+from .source import FAILURES, Case
+from .suggest import DESCRIPTIONS, Suggestion, suggest
+
+GREEN, BLUE = (40, 220, 60), (40, 110, 255)
+THIN, THICK = -1.0, -2.5   # line radii; negative: screen points, the same at any image size
+BATCH_BYTES = 8 << 20
+P_MISMATCH = 1e-3   # scene p and `tdu eval` p further apart than this are reported
+
+
+@dataclass(frozen=True)
+class Budget:
+    """The size levers: most of a sample's bytes are its JPEG."""
+
+    jpeg_quality: int = 80
+    max_side: int = 640    # images larger than this are scaled down (boxes stay in pixels)
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"JPEG quality must be 1..100, not {self.jpeg_quality}")
+        if self.max_side < 32:
+            raise ValueError(f"max_side must be at least 32 px, not {self.max_side}")
+
+
+@dataclass
+class RecordSummary:
+    path: Path
+    samples: int
+    bytes: int
+    seconds: float
+    mismatched: list[str]   # sample ids whose scene p differs from the predictions' p
+
+    @property
+    def kb_per_sample(self) -> float:
+        return self.bytes / 1000 / max(1, self.samples)
+
+
+def write_recording(path: str | Path, scorer: Scorer, cases: Iterable[Case], *, total: int,
+                    labels: LabelStore | None = None,
+                    key: Callable[[dict], LabelKey] | None = None, budget: Budget = Budget(),
+                    name: str = "tdu failures", properties: dict | None = None,
+                    progress: bool = True) -> RecordSummary:
+    """Log every case and write `path` (first to a temporary file, so a run that stops half-way
+    never leaves a truncated recording under the real name). With `labels`, `key(prediction)`
+    gives the LabelKey to look each sample's label up by."""
+    if labels is not None and key is None:
+        raise ValueError("labels need a key function: prediction -> LabelKey")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".part")
+    start = time.perf_counter()
+    # Rows of many samples per chunk: one chunk per entity and sample would spend more bytes on
+    # Arrow schemas than on small images.
+    batching = rr.ChunkBatcherConfig(flush_tick=60.0, flush_num_bytes=BATCH_BYTES)
+    rec = rr.RecordingStream("tdu", make_default=False, batcher_config=batching)
+    rec.save(tmp, default_blueprint=bp.blueprint())
+    rec.send_recording_name(name)
+    if properties:
+        rec.send_property("tdu", rr.AnyValues(**{k: str(v) for k, v in properties.items()}))
+    mismatched, count = [], 0
+    try:
+        for step, case in enumerate(tqdm(cases, total=total, desc="recording", unit="sample",
+                                         disable=not progress)):
+            label = labels.get(key(case.prediction)) if labels is not None else None
+            if not log_case(rec, step, scorer, case, label, budget):
+                mismatched.append(case.prediction["id"])
+            count += 1
+        rec.flush()
+    except BaseException:
+        rec.disconnect()
+        tmp.unlink(missing_ok=True)
+        raise
+    rec.disconnect()
+    tmp.replace(path)
+    return RecordSummary(path, count, path.stat().st_size, time.perf_counter() - start,
+                         mismatched)
+
+
+def log_case(rec: rr.RecordingStream, step: int, scorer: Scorer, case: Case,
+             label: Label | None, budget: Budget) -> bool:
+    """One sample step. Returns False when the scene's p for the candidate differs from the
+    prediction's (e.g. the checkpoint changed since `tdu eval`)."""
+    pred, scene = case.prediction, case.scene
+    with_attention = scorer.config.architecture == "td-uniter"
+    result = scorer.score(scorer.prepare(scene), pred["instruction"], attention=with_attention)
+    cand, probs = int(pred["cand_idx"]), result.probs
+    p = float(probs[cand])
+    failure = pred["outcome"] in FAILURES
+    suggestions = (suggest(pred, scene.boxes, probs, result.encoding, case.gt_boxes)
+                   if failure else [])
+
+    rec.set_time(bp.TIMELINE, sequence=step)
+    log_scene(rec, scene.image, scene.boxes, probs, pred, budget)
+    rec.log(bp.INFO, rr.AnyValues(
+        sample_id=pred["id"], image_file=pred["image_file"], cand_idx=cand,
+        label=int(pred["label"]), outcome=pred["outcome"], p_eval=float(pred["p"]),
+        suggested=suggestions[0].category if suggestions else None,
+        labelled=label.category if label else None))   # None: not logged
+    rec.log(bp.INSTRUCTION, rr.TextDocument(instruction_markdown(pred, result.encoding, p),
+                                            media_type=rr.MediaType.MARKDOWN))
+    rec.log(bp.SUGGESTION, rr.TextDocument(category_markdown(suggestions, label, failure),
+                                           media_type=rr.MediaType.MARKDOWN))
+    rec.log(bp.SCORES, rr.BarChart(probs.astype(np.float32)))
+    rec.log(bp.P, rr.Scalars(p))
+    rec.log(bp.LABEL, rr.Scalars(float(pred["label"])))
+    if with_attention:
+        log_attention(rec, result, cand)
+    return abs(p - float(pred["p"])) <= P_MISMATCH
+
+
+def log_scene(rec: rr.RecordingStream, image: np.ndarray, boxes: np.ndarray, probs: np.ndarray,
+              pred: dict, budget: Budget) -> None:
+    h, w = image.shape[:2]
+    scale = min(1.0, budget.max_side / max(h, w))
+    if scale < 1.0:
+        image = cv2.resize(image, (max(1, round(w * scale)), max(1, round(h * scale))),
+                           interpolation=cv2.INTER_AREA)
+    ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR),
+                            [cv2.IMWRITE_JPEG_QUALITY, budget.jpeg_quality])
+    if not ok:
+        raise RuntimeError("OpenCV could not JPEG-encode the image")
+    rec.log(bp.IMAGE, rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
+    # the image's pixels -> the scene's (original) pixels, logged every step: images differ
+    rec.log(bp.IMAGE, rr.Transform3D(scale=[1 / scale, 1 / scale, 1.0]))
+    rec.log(bp.REGIONS, rr.Boxes2D(
+        array=boxes, array_format=rr.Box2DFormat.XYXY, colors=colours(probs),
+        labels=[f"r{k} {q:.2f}" for k, q in enumerate(probs)], show_labels=False, radii=THIN,
+        draw_order=10.0))
+    cand = int(pred["cand_idx"])
+    rec.log(bp.TARGET, rr.Boxes2D(array=[pred["target_box"]], array_format=rr.Box2DFormat.XYXY,
+                                  colors=[GREEN], labels=["target"], radii=THICK,
+                                  draw_order=20.0))
+    rec.log(bp.CANDIDATE, rr.Boxes2D(
+        array=[pred["cand_box"]], array_format=rr.Box2DFormat.XYXY, colors=[BLUE],
+        labels=[f"candidate r{cand} p {float(probs[cand]):.2f}"], radii=THICK, draw_order=30.0))
+
+
+def log_attention(rec: rr.RecordingStream, result: ScoreResult, cand: int) -> None:
+    attn, layout = result.attention[cand], result.layout
+    words = attn[:, :, :layout.text_len, layout.regions]
+    rec.log(bp.ATTENTION, rr.Tensor(words.astype(np.float16), dim_names=bp.DIM_NAMES))
+    rows = list(result.encoding.pieces)
+    cols = [f"r{k}" for k in range(layout.num_regions)]
+    for entity, layer in ((bp.ATTENTION_MEAN, "mean"), (bp.ATTENTION_ROLLOUT, "rollout")):
+        picture = heatmap(word_to_regions(attn, layout, layer, "mean"), rows, cols,
+                          highlight=cand)
+        _, png = cv2.imencode(".png", cv2.cvtColor(picture, cv2.COLOR_RGB2BGR),
+                              [cv2.IMWRITE_PNG_COMPRESSION, 9])   # 1/5 of the default size
+        rec.log(entity, rr.EncodedImage(contents=png.tobytes(), media_type="image/png"))
+
+
+def md(text: str) -> str:
+    """Text shown literally in markdown."""
+    return re.sub(r"([\\`*_{}\[\]<>()#+\-.!|~])", r"\\\1", str(text))
+
+
+def instruction_markdown(pred: dict, encoding: Encoding, p: float) -> str:
+    truth = "the target" if pred["label"] else "not the target"
+    lines = [f"## {md(pred['instruction'])}", "",
+             f"**{pred['outcome']}**: candidate r{pred['cand_idx']} is {truth}; p = {p:.3f} "
+             f"(eval: {float(pred['p']):.3f})", "",
+             "| word | word pieces | |", "|---|---|---|"]
+    for w in encoding.words:
+        mark = f"**{md('[UNK]')}**" if w.unknown else "**split**" if w.split else ""
+        lines.append(f"| {md(w.text)} | {' '.join(md(x) for x in w.pieces)} | {mark} |")
+    if encoding.truncated:
+        lines += ["", f"*truncated from {encoding.original_length} word pieces*"]
+    lines += ["", f"sample {md(pred['id'])} · image {md(pred['image_file'])} · IoU with the "
+              f"target {float(pred['iou']):.2f}"]
+    return "\n".join(lines)
+
+
+def category_markdown(suggestions: list[Suggestion], label: Label | None, failure: bool) -> str:
+    if not failure:
+        lines = ["### Correct prediction: no error category"]
+    else:
+        first, *rest = suggestions
+        lines = [f"### Suggested: {first.category} ({DESCRIPTIONS[first.category]})",
+                 md(first.reason)]
+        lines += [f"- also {s.category}: {md(s.reason)}" for s in rest]
+    lines.append("")
+    if label is None:
+        lines.append("*not labelled*" if failure else "")
+    else:
+        lines += [f"### Labelled: {label.category} ({DESCRIPTIONS[label.category]})",
+                  f"{md(label.time[:19].replace('T', ' '))} UTC"
+                  + (f" by {md(label.client)}" if label.client else "")]
+        if label.note:
+            lines.append(f"> {md(label.note)}")
+    return "\n".join(lines)
+

@@ -1,0 +1,103 @@
+"""What recordings and measurements read: a checkpoint's predictions on one split and, for each
+prediction, the scene `tdu eval` saw (the image, every detector region, the ground truth).
+
+The dataset is rebuilt with the checkpoint's own data settings, as `tdu eval` does, so region
+indices and sample ids mean the same in the predictions file, the recording and the labels.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from core_model.dataset import MLUFIDataset
+from core_model.evaluate import predict, prediction_records, read_predictions
+from core_model.scene import Scene, load_image
+from core_model.scorer import Scorer
+
+FAILURES = ("FP", "FN")
+
+
+class SourceError(ValueError):
+    """The predictions do not belong to this checkpoint's view of the data."""
+
+
+@dataclass
+class Case:
+    """One prediction with its scene."""
+
+    prediction: dict
+    scene: Scene
+    gt_boxes: np.ndarray   # [M, 4] every object of the image
+
+
+def open_split(scorer: Scorer, data: str | Path, split: str, *, size: int | str | None = "paper",
+               data_seed: int | None = None, features: str | Path | None = None,
+               progress: bool = True) -> MLUFIDataset:
+    """The split as `tdu eval` builds it for this checkpoint (its data seed, features folder
+    and context fraction unless given)."""
+    train_cfg = scorer.meta.get("extra", {}).get("train_config", {})
+    seed = data_seed if data_seed is not None else train_cfg.get("data_seed", 0)
+    return MLUFIDataset(data, split, scorer.config, scorer.tokenizer, size=size, seed=seed,
+                        features_dir=features or train_cfg.get("features_dir"),
+                        context_fraction=train_cfg.get("context_fraction", 1.0),
+                        progress=progress)
+
+
+def compute_predictions(scorer: Scorer, dataset: MLUFIDataset, checkpoint: str | Path
+                        ) -> list[dict]:
+    """The `tdu eval` JSON records, computed by the same code."""
+    probs = predict(scorer.model, dataset)
+    return prediction_records(dataset.samples, probs, dataset.split, str(checkpoint))
+
+
+def load_predictions(path: str | Path, dataset: MLUFIDataset) -> list[dict]:
+    """A `tdu eval` predictions file, checked against the dataset sample by sample."""
+    try:
+        records = read_predictions(path)
+    except (OSError, ValueError) as exc:
+        raise SourceError(f"cannot read predictions {path}: {exc}") from exc
+    by_id = {s.id: s for s in dataset.samples}
+    for line, r in enumerate(records, 1):
+        missing = [k for k in ("id", "split", "cand_idx", "cand_box", "p", "outcome") if k not in r]
+        if missing:
+            raise SourceError(f"{path}:{line} lacks {', '.join(missing)}: not a `tdu eval` "
+                              f"predictions file")
+        if r["split"] != dataset.split:
+            raise SourceError(f"{path}:{line} is from split {r['split']!r}, not "
+                              f"{dataset.split!r}")
+        sample = by_id.get(r["id"])
+        if sample is None:
+            raise SourceError(f"{path}:{line}: sample {r['id']} is not in {dataset.root} "
+                              f"{dataset.split} (another dataset or --data-seed?)")
+        if sample.cand_idx != r["cand_idx"] or not np.allclose(sample.cand_box, r["cand_box"]):
+            raise SourceError(f"{path}:{line}: sample {r['id']} has candidate r{r['cand_idx']} "
+                              f"{r['cand_box']} there but r{sample.cand_idx} {sample.cand_box} "
+                              f"here (another detector seed?)")
+    return records
+
+
+def select(predictions: list[dict], only: str) -> list[dict]:
+    """'failures' (FP and FN, as in the paper's error analysis) or 'all'."""
+    if only == "all":
+        return list(predictions)
+    if only == "failures":
+        return [r for r in predictions if r["outcome"] in FAILURES]
+    raise ValueError(f"only must be 'failures' or 'all', not {only!r}")
+
+
+def cases(dataset: MLUFIDataset, predictions: list[dict]) -> Iterator[Case]:
+    """Each prediction with its scene; an image is read once for its run of predictions."""
+    name, image = None, None
+    for r in predictions:
+        if r["image_file"] != name:
+            name = r["image_file"]
+            image = load_image(dataset.records[name].image_path)
+        record, regions = dataset.records[name], dataset.regions[name]
+        features = regions.inputs if dataset.config.region_features == "precomputed" else None
+        scene = Scene(boxes=regions.boxes, image=image, features=features,
+                      width=record.width, height=record.height)
+        yield Case(r, scene, record.gt_boxes)
