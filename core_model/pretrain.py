@@ -32,7 +32,7 @@ from .ipot import ot_distance
 from .model import Batch, TargetDependentUniter
 from .pfnpic import load_split
 from .samples import label_regions, stable_seed
-from .text_init import apply_word_init
+from .text_init import apply_text_init
 from .tokenizer import InstructionTokenizer
 
 TASKS = ("itm", "mlm", "mrfr", "mrc", "rac")
@@ -312,7 +312,7 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
     torch.manual_seed(cfg.seed)
     corpus = PretrainCorpus(roots, model_config, tokenizer, seed=cfg.data_seed, progress=progress)
     backbone = TargetDependentUniter(model_config)
-    apply_word_init(backbone, tokenizer)
+    apply_text_init(backbone, tokenizer)
     model = Pretrainer(backbone, len(corpus.kinds), len(corpus.colours))
     optimizer = make_optimizer(model, cfg)
     step = 0

@@ -27,7 +27,7 @@ from .config import ModelConfig
 from .dataset import MLUFIDataset, training_order
 from .evaluate import confusion, predict
 from .model import TargetDependentUniter
-from .text_init import apply_word_init
+from .text_init import apply_text_init
 from .tokenizer import InstructionTokenizer
 
 STATE_FILE = "trainer_state.pt"
@@ -120,7 +120,7 @@ def initial_model(model_config: ModelConfig, cfg: TrainConfig,
     if cfg.init:
         init_from(model, cfg.init, tokenizer)
     else:
-        apply_word_init(model, tokenizer)
+        apply_text_init(model, tokenizer)
     return model
 
 
