@@ -2,10 +2,20 @@
 
     python bench/bench_proposals.py                   # real photo + generated tabletop scenes
     python bench/bench_proposals.py --data DIR        # also any PFN-PIC-layout folder
+    python bench/bench_proposals.py --fit 5,7,13      # refit the proposer's ranking (as shipped)
 
 Prints recall at IoU >= 0.5 (the share of annotated objects some proposal covers), the
 proposer's time per image, and for the simulated detector the share of objects that keep a
 positive (IoU > 0.7) and the share of boxes in the 0.3-0.7 band that samples never use.
+
+--fit draws generated tabletop scenes of the given seeds and fits the proposer's ranking on
+their candidates: a logistic additive model (one piecewise-linear curve per feature, knots at
+the feature's quantiles) that tells boxes with IoU >= 0.5 to some object from the rest. Each
+object counts once however many candidates cover it (its candidates share a weight), so small
+objects with few candidates are not outvoted by big ones. It prints `RANKING_BIAS` and
+`RANKING` to paste into core_model/proposals.py. Keep the seeds apart from the ones reported
+(--seed, 11 by default) and tested (3, tests/test_proposals.py); the shipped ranking is the
+output of `--fit 5,7,13`.
 """
 
 from __future__ import annotations
@@ -20,12 +30,22 @@ import numpy as np
 
 from core_model.boxes import iou_matrix
 from core_model.pfnpic import ImageRecord, load_split
-from core_model.proposals import propose_regions, recall, simulate_detections
+from core_model.proposals import (
+    FEATURES,
+    candidate_features,
+    propose_regions,
+    recall,
+    simulate_detections,
+)
 from core_model.samples import stable_seed
 from core_model.scene import load_image
 
 ROOT = Path(__file__).resolve().parents[1]
-CAPS = (10, 20, 30, 40)
+CAPS = (10, 20, 30, 40, 60, 80, 100)
+FIT_IMAGES = 20      # scenes per seed for --fit
+KNOTS = 5            # per feature curve
+POSITIVE_SHARE = 0.1  # total weight of the positives against the negatives' total
+L2 = 1.0
 
 
 def proposer_report(name: str, images: list[tuple[np.ndarray, np.ndarray]], repeat: int) -> None:
@@ -73,6 +93,70 @@ def simulator_report(name: str, records: list[ImageRecord], seed: int) -> None:
           f"boxes per image {min(counts)}-{max(counts)} (mean {np.mean(counts):.1f})")
 
 
+def fit_ranking(seeds: list[int], images: int) -> None:
+    """Fit the proposer's ranking on generated scenes and print it (see the module doc)."""
+    from core_model.synth import generate
+    features, labels, weights = [], [], []
+    for seed in seeds:
+        with tempfile.TemporaryDirectory() as tmp:
+            generate("tabletop", Path(tmp), images=images, seed=seed, progress=False)
+            for image, gt in folder_images(Path(tmp), images)[0]:
+                boxes, f = candidate_features(image)
+                iou = iou_matrix(boxes, gt)
+                positive = iou.max(axis=1) >= 0.5
+                owner = iou.argmax(axis=1)
+                share = np.bincount(owner[positive], minlength=len(gt))
+                w = np.ones(len(boxes))
+                w[positive] = 1.0 / share[owner[positive]]
+                features.append(f)
+                labels.append(positive)
+                weights.append(w)
+    x, y, w = np.concatenate(features), np.concatenate(labels), np.concatenate(weights)
+    w[y] *= POSITIVE_SHARE * w[~y].sum() / w[y].sum()
+    knots = [np.unique(np.quantile(x[:, j], np.linspace(0, 1, KNOTS))) for j in range(x.shape[1])]
+    basis = np.concatenate([hat_basis(x[:, j], k) for j, k in enumerate(knots)]
+                           + [np.ones((len(x), 1))], axis=1)
+    beta = logistic_fit(basis, y.astype(np.float64), w)
+    print(f"# {len(seeds)} seeds x {images} scenes: {len(x)} candidates, {int(y.sum())} "
+          f"positive; seeds {','.join(map(str, seeds))}")
+    print(f"RANKING_BIAS = {beta[-1]:.4f}")
+    print("RANKING: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {")
+    start = 0
+    for name, k in zip(FEATURES, knots, strict=True):
+        values = beta[start:start + len(k)]
+        start += len(k)
+        print(f'    "{name}": ({fmt(k)}, {fmt(values)}),')
+    print("}")
+
+
+def fmt(values: np.ndarray) -> str:
+    return "(" + ", ".join(f"{v:.4g}" for v in values) + ("," if len(values) == 1 else "") + ")"
+
+
+def hat_basis(x: np.ndarray, knots: np.ndarray) -> np.ndarray:
+    """[N, len(knots)]: column t is the piecewise-linear curve that is 1 at knot t and 0 at the
+    others, so a weighted sum of the columns is np.interp(x, knots, weights)."""
+    eye = np.eye(len(knots))
+    return np.stack([np.interp(x, knots, eye[t]) for t in range(len(knots))], axis=1)
+
+
+def logistic_fit(x: np.ndarray, y: np.ndarray, w: np.ndarray, iterations: int = 50) -> np.ndarray:
+    """Weighted L2-regularised logistic regression by Newton steps (the last column of `x` is
+    the unpenalised bias)."""
+    beta = np.zeros(x.shape[1])
+    penalty = np.full(x.shape[1], L2)
+    penalty[-1] = 0.0
+    for _ in range(iterations):
+        p = 1 / (1 + np.exp(-np.clip(x @ beta, -30, 30)))
+        gradient = x.T @ (w * (p - y)) + penalty * beta
+        hessian = (x * (w * p * (1 - p))[:, None]).T @ x + np.diag(penalty + 1e-9)
+        step = np.linalg.solve(hessian, gradient)
+        beta -= step
+        if np.abs(step).max() < 1e-6:
+            break
+    return beta
+
+
 def folder_images(root: Path, limit: int) -> tuple[list, list[ImageRecord]]:
     records = [r for s in ("train", "validation", "test")
                for r in load_split(root, s).records if r.objects][:limit]
@@ -87,7 +171,11 @@ def main() -> None:
     parser.add_argument("--limit", type=int, default=50, help="images used from --data")
     parser.add_argument("--repeat", type=int, default=1, help="timed runs per image")
     parser.add_argument("--seed", type=int, default=11, help="generator and detector seed")
+    parser.add_argument("--fit", help="comma-separated generator seeds: refit the ranking")
     args = parser.parse_args()
+    if args.fit:
+        fit_ranking([int(s) for s in args.fit.split(",")], FIT_IMAGES)
+        return
 
     real = json.loads((ROOT / "tests/fixtures/real_photo_boxes.json").read_text())
     if Path(real["image"]).is_file():

@@ -4,12 +4,12 @@
 merged, missed, duplicated boxes and background false positives), so the paper's IoU rules for
 building samples have realistic material. `propose_regions` finds object-like regions in any
 image with OpenCV alone; the headless wheel has no ximgproc, so the selective-search grouping
-it relies on is written out here.
+it relies on is written out here, and its ranking is a small additive model fitted on
+generated scenes.
 """
 
 from __future__ import annotations
 
-import heapq
 from dataclasses import dataclass
 
 import cv2
@@ -146,18 +146,21 @@ def _background(gt: np.ndarray, width: int, height: int, count: int,
     return out
 
 
-def propose_regions(image: np.ndarray, max_regions: int = 40, *, work_side: int = 640,
-                    nms_iou: float = 0.5) -> Detections:
-    """Class-agnostic object regions of an RGB uint8 image, best first, at most `max_regions`.
+MAX_REGIONS = 100   # default cap: UNITER's upper bound; fewer lose objects (docs/benchmarks.md)
 
-    Candidates: the connected parts of the image that differ from the plain background around
-    them (white paper, a table top), at several thresholds, with and without erosion (which
-    splits objects that touch), and the regions of a selective-search-like grouping of
-    superpixels (which separates touching objects of different colours). Candidates are ranked
-    by how many candidates agree on the box, how much the box stands out from a ring around it,
-    how much of it is foreground and how little foreground its border cuts; NMS removes
-    near-copies. Tuned on tabletop pictures (objects on white paper in bins): the figures, and
-    where it fails, are in docs/benchmarks.md.
+
+def propose_regions(image: np.ndarray, max_regions: int = MAX_REGIONS, *, work_side: int = 640,
+                    nms_iou: float = 0.5) -> Detections:
+    """Class-agnostic object regions of an RGB uint8 image, best first, at most `max_regions`
+    (default `MAX_REGIONS`, 100: UNITER takes 10-100 boxes, and on generated tabletop scenes of
+    ~20 objects recall at IoU 0.5 passes 0.9 only from about 80 regions on).
+
+    Candidates are the connected parts of what differs from the plain background (white paper)
+    at several thresholds, and the regions of a selective-search-like grouping of superpixels,
+    each on two difference maps: one that counts shadows as objects and one that does not.
+    A learned sum of per-feature curves ranks them (`_objectness`); NMS removes near-copies.
+    Tuned on generated tabletop scenes (objects on white paper in bins); the figures, and where
+    it fails, are in docs/benchmarks.md.
     """
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
@@ -166,25 +169,34 @@ def propose_regions(image: np.ndarray, max_regions: int = 40, *, work_side: int 
     if max_regions < 1:
         raise ValueError(f"max_regions must be at least 1; got {max_regions}")
     height, width = image.shape[:2]
+    boxes, features = candidate_features(image, work_side=work_side)
+    if not len(boxes):
+        whole = np.array([[0, 0, width, height]], np.float32)
+        return Detections(whole, np.zeros(1, np.float32), ["proposal"])
+    score = _objectness(features)
+    keep = np.asarray(cv2.dnn.NMSBoxes(      # NMSBoxes keeps scores above its threshold only
+        np.c_[boxes[:, :2], boxes[:, 2:] - boxes[:, :2]].tolist(),
+        (score - score.min() + 1).tolist(), 0.0, nms_iou), dtype=np.int64).reshape(-1)
+    keep = keep[:max_regions]
+    return Detections(boxes[keep], score[keep].astype(np.float32), ["proposal"] * len(keep))
+
+
+def candidate_features(image: np.ndarray, *, work_side: int = 640) -> tuple[np.ndarray,
+                                                                              np.ndarray]:
+    """Every candidate box (xyxy pixels of `image`) and its ranking features (`FEATURES`),
+    before ranking and NMS: what `propose_regions` ranks, and what the ranking is fitted on
+    (bench/bench_proposals.py --fit)."""
+    height, width = image.shape[:2]
     scale = min(1.0, work_side / max(height, width))
     small = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) \
         if scale < 1 else image
     small = cv2.GaussianBlur(_white_balance(small), (3, 3), 0)
-    diff, plain = _background_difference(small)
-    boxes = np.concatenate([_component_boxes(diff, _surfaces(plain)),
-                            _grouped_boxes(small, diff)])
+    maps = _maps(small)
+    boxes, votes = _candidates(small, maps)
     if not len(boxes):
-        whole = np.array([[0, 0, width, height]], np.float32)
-        return Detections(whole, np.zeros(1, np.float32), ["proposal"])
-    boxes, votes = np.unique(boxes, axis=0, return_counts=True)
-    boxes = boxes.astype(np.float32)
-    score = _objectness(boxes, votes, diff)
-    keep = np.asarray(cv2.dnn.NMSBoxes(      # NMSBoxes drops scores below its threshold: shift
-        np.c_[boxes[:, :2], boxes[:, 2:] - boxes[:, :2]].tolist(),
-        (score - score.min()).tolist(), 0.0, nms_iou), dtype=np.int64).reshape(-1)
-    keep = keep[:max_regions]
-    out = clip_boxes(boxes[keep] / scale, width, height).astype(np.float32)
-    return Detections(out, score[keep].astype(np.float32), ["proposal"] * len(keep))
+        return np.zeros((0, 4), np.float32), np.zeros((0, len(FEATURES)), np.float32)
+    features = _features(boxes, votes, maps)
+    return clip_boxes(boxes / scale, width, height).astype(np.float32), features
 
 
 def recall(proposals: np.ndarray, gt_boxes: np.ndarray, iou: float = 0.5) -> float:
@@ -198,12 +210,33 @@ def recall(proposals: np.ndarray, gt_boxes: np.ndarray, iou: float = 0.5) -> flo
     return float((iou_matrix(gt, props).max(axis=1) >= iou).mean())
 
 
-MIN_AREA, MIN_GROUP_AREA, MAX_AREA = 0.001, 0.003, 0.15   # of the image
-MIN_SIDE = 3                                              # px at working scale
-LEVELS = (15, 25, 40, 60)                                 # Lab distances from the background
+# Sizes are shares of the working image (640 px on the long side) unless said otherwise.
+MIN_AREA = 0.0002          # planted tiny/thin objects are 5 x 35 px, 0.0005 of 640 x 512
+MIN_GROUP_AREA = 0.0005    # grouped regions: single superpixels are left out anyway
+MAX_AREA = 0.15
+MIN_SIDE = 3               # px
+LEVELS = (15, 25, 40, 60)  # Lab distances from the background
 GROUP_LEVEL, SUPERPIXEL_STEP, HIST_BINS = 25, 10, 8
+FLOOR_LIGHTNESS = 75       # Lab lightness (0-255) below which a colourless area may be floor
+SHADOW = 0.4               # a shadow darkens the paper by up to this share of its lightness
+HOLE_AREA = 0.005          # enclosed areas up to this size count as object (white parts)
+CANNY = (20, 50)           # on Lab lightness: outlines of white things on white paper
+EDGE_NORM = 200.0          # Sobel magnitude (Lab) of a clear boundary between superpixels
 DISK3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+DISK7 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
 SQUARE3 = np.ones((3, 3), np.uint8)
+SQUARE5 = np.ones((5, 5), np.uint8)
+
+
+@dataclass
+class _Maps:
+    """Per-pixel evidence at working scale that the candidate makers and the features share."""
+    diff: np.ndarray              # Lab distance to the paper background (shadows included)
+    robust: np.ndarray            # the same with shadows (darker, same colour) discounted
+    plain: np.ndarray             # uint8: bright, grey, flat pixels (paper)
+    surface: np.ndarray | None    # uint8: the sheets of paper, objects on them included
+    grad: np.ndarray              # largest Sobel magnitude over the Lab channels
+    edges: np.ndarray             # uint8 Canny edges of the lightness
 
 
 def _white_balance(rgb: np.ndarray) -> np.ndarray:
@@ -215,19 +248,34 @@ def _white_balance(rgb: np.ndarray) -> np.ndarray:
     return np.clip(f * (ref.max() / np.maximum(ref, 1.0)), 0, 255).astype(np.uint8)
 
 
-def _background_difference(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Colour distance (Lab) of every pixel to the plain background around it, and the mask of
-    plain (bright, grey, flat) pixels.
-
-    The background is interpolated from the plain pixels by normalised convolution, so it
-    follows uneven lighting; far from any plain pixel (a dark floor) everything counts as
-    different.
-    """
+def _maps(rgb: np.ndarray) -> _Maps:
     lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
     chroma = np.hypot(lab[..., 1] - 128, lab[..., 2] - 128)
-    texture = cv2.morphologyEx(lab[..., 0], cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8))
+    texture = cv2.morphologyEx(lab[..., 0], cv2.MORPH_GRADIENT, SQUARE3)
     plain = ((chroma < 12) & (texture < 20) & (lab[..., 0] > 100)).astype(np.uint8)
-    sample = cv2.erode(plain, np.ones((5, 5), np.uint8)).astype(np.float32)
+    diff, robust = _background_difference(lab, plain)
+    floor = _floor(lab, chroma)
+    diff[floor] = robust[floor] = 0.0
+    grad = np.zeros(plain.shape, np.float32)
+    for c in range(3):
+        grad = np.maximum(grad, cv2.magnitude(cv2.Sobel(lab[..., c], cv2.CV_32F, 1, 0),
+                                              cv2.Sobel(lab[..., c], cv2.CV_32F, 0, 1)))
+    edges = cv2.Canny(lab[..., 0].astype(np.uint8), *CANNY, L2gradient=True) // 255
+    return _Maps(diff, robust, plain, _surfaces(plain), grad, edges)
+
+
+def _background_difference(lab: np.ndarray, plain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Colour distance of every pixel to the plain background around it, with and without
+    shadows.
+
+    The background is interpolated from the plain pixels by normalised convolution, so it
+    follows uneven lighting. Objects cast shadows on the paper that join neighbours into one
+    blob; the shadow-free map discounts darkening of up to `SHADOW` without a change of colour
+    (which also loses grey objects: hence both maps). Far from any plain pixel (the floor
+    around the bins) nothing is known: that counts as background when the picture has paper,
+    as object otherwise.
+    """
+    sample = cv2.erode(plain, SQUARE5).astype(np.float32)
     # The background is smooth: blur at a quarter of the size, then scale back up.
     h, w = plain.shape
     quarter = (max(w // 4, 1), max(h // 4, 1))
@@ -240,24 +288,73 @@ def _background_difference(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     weight = smooth(sample)
     background = np.stack([smooth(lab[..., c] * sample) for c in range(3)],
                           axis=2) / np.maximum(weight, 1e-3)[..., None]
-    diff = np.sqrt(((lab - background) ** 2).sum(axis=2))
-    diff[weight < 0.02] = 255.0
-    return diff, plain
+    delta = lab - background
+    colour = delta[..., 1] ** 2 + delta[..., 2] ** 2
+    diff = np.sqrt(colour + delta[..., 0] ** 2)
+    darker = np.maximum(-delta[..., 0] - SHADOW * background[..., 0], 0)
+    robust = np.sqrt(colour + np.maximum(delta[..., 0], 0) ** 2 + darker ** 2)
+    unknown = weight < 0.02
+    diff[unknown] = robust[unknown] = 0.0 if plain.mean() >= 0.05 else 255.0
+    return diff, robust
+
+
+def _floor(lab: np.ndarray, chroma: np.ndarray) -> np.ndarray:
+    """The dark grey floor around the bins (a carpet): dark, colourless areas that reach the
+    picture's border. Objects lie inside the bins, so it is background too."""
+    dark = ((lab[..., 0] < FLOOR_LIGHTNESS) & (chroma < 12)).astype(np.uint8)
+    labels = cv2.connectedComponents(cv2.morphologyEx(dark, cv2.MORPH_OPEN, SQUARE3),
+                                     connectivity=4)[1]
+    border = np.unique(np.r_[labels[0], labels[-1], labels[:, 0], labels[:, -1]])
+    return np.isin(labels, border[border > 0])
 
 
 def _surfaces(plain: np.ndarray) -> np.ndarray | None:
-    """Where objects can lie: the convex hull of each large plain area (a sheet of paper).
+    """Where objects can lie: sheets of paper, found as the plain areas (bright lines opened
+    away) closed over what lies on them, each filled to the rotated rectangle around it.
     Cutting the foreground there detaches objects from the bin walls they touch."""
     h, w = plain.shape
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(plain, connectivity=4)
+    opened = cv2.morphologyEx(plain, cv2.MORPH_OPEN, SQUARE5)
+    closed = cv2.morphologyEx(opened, cv2.MORPH_CLOSE,
+                              cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (15, 15)))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(closed, connectivity=4)
     surface = np.zeros_like(plain)
-    for i in np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= 0.02 * h * w):
-        if i == 0:
+    for i in range(1, n):
+        if stats[i, cv2.CC_STAT_AREA] < 0.02 * h * w:
             continue
-        contours = cv2.findContours((labels == i).astype(np.uint8), cv2.RETR_EXTERNAL,
-                                    cv2.CHAIN_APPROX_SIMPLE)[0]
-        cv2.fillPoly(surface, [cv2.convexHull(np.concatenate(contours))], 1)
+        ys, xs = np.nonzero((labels == i) & (opened > 0))
+        if len(xs) >= 3:
+            rect = cv2.minAreaRect(np.stack([xs, ys], 1).astype(np.int32))
+            cv2.fillPoly(surface, [np.round(cv2.boxPoints(rect)).astype(np.int32)], 1)
     return surface if surface.any() else None
+
+
+def _foreground(score: np.ndarray, level: float, edges: np.ndarray) -> np.ndarray:
+    """Pixels further than `level` from the background, specks opened away, plus the small
+    areas that they and the edges enclose: the white parts of objects on white paper (a
+    brush's bristles, a white box) show only as an outline."""
+    fg = cv2.morphologyEx((score > level).astype(np.uint8), cv2.MORPH_OPEN, DISK3)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(1 - (fg | edges), connectivity=4)
+    enclosed = stats[:, cv2.CC_STAT_AREA] <= HOLE_AREA * fg.size
+    enclosed[0] = False
+    return fg | enclosed[labels].astype(np.uint8)
+
+
+def _candidates(rgb: np.ndarray, maps: _Maps) -> tuple[np.ndarray, np.ndarray]:
+    """Unique candidate boxes (working scale) and how often each maker found each one:
+    [K, 2] counts from the connected parts and from the grouping."""
+    made = []
+    for score in (maps.diff, maps.robust):
+        made.append((_component_boxes(score, maps.surface, maps.edges), 0))
+        made.append((_grouped_boxes(rgb, score, maps.grad, maps.edges), 1))
+    boxes = np.concatenate([b for b, _ in made])
+    if not len(boxes):
+        return np.zeros((0, 4), np.float32), np.zeros((0, 2), np.float32)
+    source = np.concatenate([np.full(len(b), s) for b, s in made])
+    boxes, inverse = np.unique(boxes, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    votes = np.stack([np.bincount(inverse[source == s], minlength=len(boxes)) for s in (0, 1)],
+                     axis=1)
+    return boxes.astype(np.float32), votes.astype(np.float32)
 
 
 def _keep(boxes: np.ndarray, shape: tuple[int, int], min_area: float) -> np.ndarray:
@@ -270,139 +367,244 @@ def _keep(boxes: np.ndarray, shape: tuple[int, int], min_area: float) -> np.ndar
     return boxes[ok]
 
 
-def _component_boxes(diff: np.ndarray, surface: np.ndarray | None) -> np.ndarray:
+def _component_boxes(score: np.ndarray, surface: np.ndarray | None,
+                     edges: np.ndarray) -> np.ndarray:
     """Boxes of the foreground's connected parts, over thresholds, erosions and surfaces."""
-    boxes = []
-    for threshold in LEVELS:
-        fg = cv2.morphologyEx((diff > threshold).astype(np.uint8), cv2.MORPH_OPEN, DISK3)
-        for mask in (fg, None if surface is None else fg & surface):
-            if mask is None:
-                continue
+    boxes = [np.zeros((0, 4))]
+    for level in LEVELS:
+        fg = _foreground(score, level, edges)
+        for mask in (fg,) if surface is None else (fg, fg & surface):
             for erode in (0, 3):     # erosion splits objects that touch; boxes grow back after
                 part = cv2.erode(mask, SQUARE3, iterations=erode) if erode else mask
                 stats = cv2.connectedComponentsWithStats(part, connectivity=4)[2][1:, :4]
                 xy = stats[:, :2] - erode
                 boxes.append(np.c_[xy, xy + stats[:, 2:4] + 2 * erode])
-    return _keep(np.concatenate(boxes), diff.shape, MIN_AREA) if boxes else np.zeros((0, 4))
+    return _keep(np.concatenate(boxes), score.shape, MIN_AREA)
 
 
-def _grouped_boxes(rgb: np.ndarray, diff: np.ndarray) -> np.ndarray:
+def _grouped_boxes(rgb: np.ndarray, score: np.ndarray, grad: np.ndarray,
+                   edges: np.ndarray) -> np.ndarray:
     """Selective-search-style grouping (Uijlings et al. 2013) of the foreground: watershed
-    superpixels, merged greedily by colour-histogram and box-fill similarity; every region of
-    the hierarchy gives a box. Touching objects of different colours stay apart long enough
-    for each to get its own box."""
-    fg = cv2.morphologyEx((diff > GROUP_LEVEL).astype(np.uint8), cv2.MORPH_OPEN, DISK3)
+    superpixels merged by colour-histogram, box-fill and boundary-strength similarity; every
+    merged region gives a box. Touching objects of different colours, or with a clear edge
+    between them, stay apart long enough for each to get its own box. Each round merges all
+    pairs that are each other's most similar neighbour, which keeps the loop in numpy."""
+    fg = _foreground(score, GROUP_LEVEL, edges)
+    labels, n = _superpixels(rgb, fg)
+    if n < 2:
+        return np.zeros((0, 4))
+    size, hist, box = _region_stats(rgb, labels, n)
+    pairs, strength, length = _adjacency(labels, grad, n)
+    fg_area = float(max(fg.sum(), 1))
+    made = [np.zeros((0, 4))]
+    key = 2 * n                          # region ids stay below 2n: they pack into one int64
+    while len(pairs):
+        u, v = pairs[:, 0], pairs[:, 1]
+        lo, hi = np.minimum(box[u, :2], box[v, :2]), np.maximum(box[u, 2:], box[v, 2:])
+        # selective search's size + fill terms add up to 2 - (union box area) / (area)
+        similarity = (np.minimum(hist[u], hist[v]).sum(axis=1) + 2
+                      - (hi[:, 0] - lo[:, 0]) * (hi[:, 1] - lo[:, 1]) / fg_area
+                      + np.clip(1 - strength / length / EDGE_NORM, 0, 1))
+        best = _best_pair_of_each(u, v, similarity, len(box))
+        e = np.flatnonzero((best[u] == np.arange(len(u))) & (best[v] == np.arange(len(u))))
+        a, b = u[e], v[e]
+        new = len(box) + np.arange(len(e))
+        sa, sb = size[a, None], size[b, None]
+        size = np.r_[size, sa[:, 0] + sb[:, 0]]
+        hist = np.r_[hist, (hist[a] * sa + hist[b] * sb) / (sa + sb)]
+        box = np.r_[box, np.c_[lo[e], hi[e]]]
+        made.append(box[new])
+        remap = np.arange(len(box))
+        remap[a] = remap[b] = new
+        u, v = remap[u], remap[v]
+        outer = u != v
+        keys, inverse = np.unique(np.minimum(u, v)[outer] * key + np.maximum(u, v)[outer],
+                                  return_inverse=True)
+        pairs = np.stack([keys // key, keys % key], axis=1)
+        strength = np.bincount(inverse, strength[outer])
+        length = np.bincount(inverse, length[outer])
+    return _keep(np.concatenate(made), score.shape, MIN_GROUP_AREA)
+
+
+def _superpixels(rgb: np.ndarray, fg: np.ndarray) -> tuple[np.ndarray, int]:
+    """Watershed (on colour) from a grid of seeds inside the foreground: labels 0..n-1 there,
+    -1 on the background and on the 1 px lines between superpixels."""
     h, w = fg.shape
     ys, xs = np.mgrid[SUPERPIXEL_STEP // 2:h:SUPERPIXEL_STEP,
                       SUPERPIXEL_STEP // 2:w:SUPERPIXEL_STEP]
     seeds = fg[ys, xs] > 0
     ys, xs = ys[seeds], xs[seeds]
     n = len(ys)
-    if n < 2:
-        return np.zeros((0, 4))
     markers = np.zeros((h, w), np.int32)
     markers[cv2.dilate(fg, SQUARE3) == 0] = 1
     markers[ys, xs] = np.arange(2, n + 2)
     cv2.watershed(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), markers)
-    labels = np.where((fg > 0) & (markers >= 2), markers - 2, -1)
+    return np.where((fg > 0) & (markers >= 2), markers - 2, -1), n
 
+
+def _region_stats(rgb: np.ndarray, labels: np.ndarray,
+                  n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixel count, normalised Lab histogram and box of each superpixel."""
     flat = labels.ravel()
-    inside = flat >= 0
+    inside = np.flatnonzero(flat >= 0)
     ids = flat[inside]
     quant = (cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).reshape(-1, 3)[inside].astype(np.int64)
              * HIST_BINS) // 256
-    size = np.zeros(2 * n)
-    size[:n] = np.bincount(ids, minlength=n)
-    hist = np.zeros((2 * n, 3 * HIST_BINS))
-    for c in range(3):
-        hist[:n, c * HIST_BINS:(c + 1) * HIST_BINS] = np.bincount(
-            ids * HIST_BINS + quant[:, c], minlength=n * HIST_BINS).reshape(n, HIST_BINS)
-    hist[:n] /= np.maximum(size[:n], 1)[:, None] * 3
+    size = np.bincount(ids, minlength=n).astype(np.float64)
+    hist = np.concatenate([np.bincount(ids * HIST_BINS + quant[:, c], minlength=n * HIST_BINS)
+                           .reshape(n, HIST_BINS) for c in range(3)], axis=1)
+    hist = hist / (np.maximum(size, 1)[:, None] * 3)
     order = np.argsort(ids, kind="stable")
-    yy, xx = np.divmod(np.flatnonzero(inside)[order], w)
+    yy, xx = np.divmod(inside[order], labels.shape[1])
     present, starts = np.unique(ids[order], return_index=True)
-    box = np.zeros((2 * n, 4))
+    box = np.zeros((n, 4))
     box[present] = np.stack([np.minimum.reduceat(xx, starts), np.minimum.reduceat(yy, starts),
                              np.maximum.reduceat(xx, starts) + 1,
                              np.maximum.reduceat(yy, starts) + 1], axis=1)
+    return size, hist, box
 
-    # Neighbours: watershed draws 1 px lines between regions, so look 1 and 2 px away.
-    neighbours: list[set[int]] = [set() for _ in range(2 * n)]
+
+def _adjacency(labels: np.ndarray, grad: np.ndarray,
+               n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs of touching superpixels [P, 2], the summed gradient along their common boundary
+    and its length in pixel pairs. Watershed draws 1 px lines between regions, so look 1 and
+    2 px away (and take the line's own gradient too)."""
+    h, w = labels.shape
+    keys, strength = [], []
     for dy, dx in ((0, 1), (1, 0), (0, 2), (2, 0)):
-        a, b = labels[:h - dy, :w - dx].ravel(), labels[dy:, dx:].ravel()
+        a, b = labels[:h - dy, :w - dx], labels[dy:, dx:]
+        g = np.maximum(grad[:h - dy, :w - dx], grad[dy:, dx:])
+        if dy + dx == 2:
+            g = np.maximum(g, grad[dy // 2:h - dy + dy // 2, dx // 2:w - dx + dx // 2])
         m = (a >= 0) & (b >= 0) & (a != b)
-        for u, v in np.unique(np.stack([a[m], b[m]], axis=1), axis=0).tolist():
-            neighbours[u].add(v)
-            neighbours[v].add(u)
-    fg_area = float(max(fg.sum(), 1))
-
-    def similarity(k: int, others: list[int]) -> np.ndarray:
-        o = np.array(others)
-        union = np.concatenate([np.minimum(box[o, :2], box[k, :2]),
-                                np.maximum(box[o, 2:], box[k, 2:])], axis=1)
-        union_area = (union[:, 2] - union[:, 0]) * (union[:, 3] - union[:, 1])
-        # selective search's size + fill terms add up to 2 - (union box area) / (area)
-        return np.minimum(hist[o], hist[k]).sum(axis=1) + 2 - union_area / fg_area
-
-    heap = [(-s, u, v) for u in range(n) if size[u] and neighbours[u]
-            for v, s in zip(sorted(neighbours[u]),
-                            similarity(u, sorted(neighbours[u])).tolist(), strict=True) if u < v]
-    heapq.heapify(heap)
-    alive = size > 0
-    k = n
-    while heap:
-        _, u, v = heapq.heappop(heap)
-        if not (alive[u] and alive[v]):
-            continue
-        size[k] = size[u] + size[v]
-        hist[k] = (hist[u] * size[u] + hist[v] * size[v]) / size[k]
-        box[k, :2] = np.minimum(box[u, :2], box[v, :2])
-        box[k, 2:] = np.maximum(box[u, 2:], box[v, 2:])
-        alive[u] = alive[v] = False
-        alive[k] = True
-        neighbours[k] = (neighbours[u] | neighbours[v]) - {u, v}
-        for t in neighbours[k]:
-            neighbours[t] -= {u, v}
-            neighbours[t].add(k)
-        if neighbours[k]:
-            others = sorted(neighbours[k])
-            for t, s in zip(others, similarity(k, others).tolist(), strict=True):
-                heapq.heappush(heap, (-s, k, t))
-        k += 1
-    made = box[:k][size[:k] > 0]
-    return _keep(made, diff.shape, MIN_GROUP_AREA)
+        keys.append(np.minimum(a[m], b[m]).astype(np.int64) * n + np.maximum(a[m], b[m]))
+        strength.append(g[m])
+    keys, inverse = np.unique(np.concatenate(keys), return_inverse=True)
+    return (np.stack([keys // n, keys % n], axis=1),
+            np.bincount(inverse, np.concatenate(strength)), np.bincount(inverse).astype(float))
 
 
-def _objectness(boxes: np.ndarray, votes: np.ndarray, diff: np.ndarray) -> np.ndarray:
-    """Score of each candidate box; weights set by hand on generated tabletop scenes."""
-    h, w = diff.shape
+def _best_pair_of_each(u: np.ndarray, v: np.ndarray, similarity: np.ndarray,
+                       regions: int) -> np.ndarray:
+    """For every region, the index of its most similar pair (-1 if it has none)."""
+    ends = np.r_[u, v]
+    index = np.r_[np.arange(len(u)), np.arange(len(u))]
+    order = np.lexsort((np.r_[similarity, similarity], ends))
+    last = np.r_[ends[order][1:] != ends[order][:-1], True]     # the highest of each region
+    best = np.full(regions, -1)
+    best[ends[order][last]] = index[order][last]
+    return best
+
+
+FEATURES = ("agree", "votes_parts", "votes_grouping", "contrast", "fg_inside", "fg_border",
+            "robust_inside", "robust_border", "long_thin", "on_surface", "log_area",
+            "log_aspect", "edge_rim", "edge_inside", "plain_ring", "robust_contrast")
+
+
+def _features(boxes: np.ndarray, votes: np.ndarray, maps: _Maps) -> np.ndarray:
+    """What the ranking sees of each candidate box, [K, len(FEATURES)] float32.
+
+    agree: log of how many candidates (with repeats) have nearly the same box: a box that many
+    thresholds and groupings find is likely a whole object. votes_parts / votes_grouping: how
+    often the connected parts and the grouping made exactly this box. contrast: mean (capped)
+    difference inside the box minus that in a ring around it. fg_inside / fg_border: foreground
+    (stripes closed) inside the box and in a thin band just outside it: a box around part of an
+    object cuts through foreground. robust_inside / robust_border / robust_contrast: the same on
+    the shadow-free map. long_thin: long thin boxes are bin walls and paper edges. on_surface:
+    share of the box on the sheets of paper (1 where the picture has none). log_area /
+    log_aspect: size (share of the image) and elongation. edge_rim / edge_inside: mean gradient
+    on a 4 px band along the box's outline, and inside the box. plain_ring: paper around it.
+    """
+    h, w = maps.diff.shape
     bw, bh = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
-
-    def mean_in(integral: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x1, y1, x2, y2 = (np.clip(np.round(b[:, i]), 0, side).astype(int)
-                          for i, side in enumerate((w, h, w, h)))
-        total = integral[y2, x2] - integral[y1, x2] - integral[y2, x1] + integral[y1, x1]
-        return total, np.maximum((x2 - x1) * (y2 - y1), 1)
-
-    agree = (iou_matrix(boxes, boxes) > 0.75).astype(np.float32) @ votes  # same box, found often
-    # contrast: mean (capped) difference inside the box minus that in a ring around it
-    capped = cv2.integral(np.minimum(diff, 80).astype(np.float32) / 80)
-    ring = boxes + np.c_[-0.1 * bw - 2, -0.1 * bh - 2, 0.1 * bw + 2, 0.1 * bh + 2]
-    s_in, a_in = mean_in(capped, boxes)
-    s_out, a_out = mean_in(capped, ring)
-    contrast = s_in / a_in - (s_out - s_in) / np.maximum(a_out - a_in, 1)
-    # foreground (stripes closed) inside the box, and in a thin band just outside it: a box
-    # around part of an object cuts through foreground
-    fg = cv2.morphologyEx((diff > GROUP_LEVEL).astype(np.uint8), cv2.MORPH_CLOSE,
-                          cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7)))
-    filled = cv2.integral(fg.astype(np.float32))
-    f_in, _ = mean_in(filled, boxes)
+    grow = np.c_[-bw, -bh, bw, bh] * 0.1 + [-2, -2, 2, 2]
     pad = np.maximum(2, 0.08 * np.minimum(bw, bh))
-    f_band, a_band = mean_in(filled, boxes + np.c_[-pad, -pad, pad, pad])
-    fg_inside = f_in / a_in
-    fg_border = (f_band - f_in) / np.maximum(a_band - a_in, 1)
-    # long thin boxes (a quarter of the picture and more) are bin walls and paper edges
+    band = np.c_[-pad, -pad, pad, pad]
+    rim_out, rim_in = np.array([-2, -2, 2, 2]), np.array([2, 2, -2, -2])
+
+    def means(image: np.ndarray, *regions: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(sum, area) of `image` over each box moved out by each offset ([4] or [K, 4])."""
+        integral = cv2.integral(image.astype(np.float32))
+        out = []
+        for offset in regions:
+            x1, y1, x2, y2 = (np.clip(np.round(boxes[:, i] + offset[..., i]), 0, side)
+                              .astype(int) for i, side in enumerate((w, h, w, h)))
+            total = integral[y2, x2] - integral[y1, x2] - integral[y2, x1] + integral[y1, x1]
+            out.append((total, np.maximum((x2 - x1) * (y2 - y1), 1)))
+        return out
+
+    def ring(inner: tuple, outer: tuple) -> np.ndarray:
+        return (outer[0] - inner[0]) / np.maximum(outer[1] - inner[1], 1)
+
+    zero = np.zeros(4)
+    c_in, c_ring = means(np.minimum(maps.diff, 80) / 80, zero, grow)
+    r_in, r_ring = means(np.minimum(maps.robust, 80) / 80, zero, grow)
+    fg = cv2.morphologyEx((maps.diff > GROUP_LEVEL).astype(np.uint8), cv2.MORPH_CLOSE, DISK7)
+    rob = cv2.morphologyEx((maps.robust > GROUP_LEVEL).astype(np.uint8), cv2.MORPH_CLOSE, DISK7)
+    f_in, f_band = means(fg, zero, band)
+    o_in, o_band = means(rob, zero, band)
+    p_in, p_ring = means(maps.plain, zero, grow)
+    edge = np.minimum(maps.grad, EDGE_NORM) / EDGE_NORM
+    g_out, g_core = means(edge, rim_out, rim_in)
+    g_in, = means(edge, zero)
+    if maps.surface is not None:
+        s_in, = means(cv2.dilate(maps.surface, np.ones((9, 9), np.uint8)), zero)
+        on_surface = s_in[0] / s_in[1]
+    else:
+        on_surface = np.ones(len(boxes))
     long_thin = np.where(np.maximum(bw, bh) > 0.25 * max(h, w),
                          np.clip((np.maximum(bw / bh, bh / bw) - 3) / 3, 0, 1), 0)
-    return (4 * np.log(agree) / np.log(50) + 2 * contrast + 1.5 * fg_inside - 4.5 * fg_border
-            - 2 * long_thin)
+    return np.stack([
+        np.log(_agreement(boxes, votes.sum(axis=1))), np.log1p(votes[:, 0]),
+        np.log1p(votes[:, 1]), c_in[0] / c_in[1] - ring(c_in, c_ring),
+        f_in[0] / f_in[1], ring(f_in, f_band), o_in[0] / o_in[1], ring(o_in, o_band),
+        long_thin, on_surface, np.log(bw * bh / (h * w)), np.abs(np.log(bw / bh)),
+        ring(g_core, g_out), g_in[0] / g_in[1], ring(p_in, p_ring),
+        r_in[0] / r_in[1] - ring(r_in, r_ring)], axis=1).astype(np.float32)
+
+
+def _agreement(boxes: np.ndarray, votes: np.ndarray, iou: float = 0.75) -> np.ndarray:
+    """Votes of all candidates with IoU > `iou` with each box (itself included); float32 and
+    without the IoU itself: inter / union > t  <=>  inter (1 + t) > t (area_a + area_b)."""
+    b = boxes.astype(np.float32)
+    area = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    iw = np.minimum(b[:, None, 2], b[None, :, 2]) - np.maximum(b[:, None, 0], b[None, :, 0])
+    ih = np.minimum(b[:, None, 3], b[None, :, 3]) - np.maximum(b[:, None, 1], b[None, :, 1])
+    inter = np.maximum(iw, 0) * np.maximum(ih, 0)
+    same = inter * (1 + iou) > iou * (area[:, None] + area[None, :])
+    return same.astype(np.float32) @ votes.astype(np.float32)
+
+
+def _objectness(features: np.ndarray) -> np.ndarray:
+    """Score of each candidate: a sum of one piecewise-linear curve per feature (a logistic
+    additive model), fitted on generated tabletop scenes by bench/bench_proposals.py --fit."""
+    score = np.full(len(features), RANKING_BIAS, np.float64)
+    for i, name in enumerate(FEATURES):
+        knots, values = RANKING[name]
+        score += np.interp(features[:, i], knots, values)
+    return score
+
+
+# Fitted by `python bench/bench_proposals.py --fit 5,7,13` (see there): generator seeds 5, 7
+# and 13, 20 tabletop scenes each (91,637 candidates, 14,015 of them positive), apart from
+# the seeds reported in docs/benchmarks.md (11) and tested in tests/test_proposals.py (3).
+# Knots are quantiles of each feature over those candidates, values the curve's height there.
+RANKING_BIAS = -8.1627
+RANKING: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
+    "agree": ((0, 0.6931, 1.386, 2.079, 4.615), (-0.9922, -0.9518, -0.8467, -0.1462, 2.937)),
+    "votes_parts": ((0, 0.6931, 2.833), (1.222, 1.457, -2.679)),
+    "votes_grouping": ((0, 0.6931, 1.099, 4.007), (0.1566, -0.1622, -0.1298, 0.1354)),
+    "contrast": ((-0.8719, 0.007938, 0.1334, 0.2618, 0.8808), (-0.23, -0.09759, -0.1234, 0.09563, 0.3554)),
+    "fg_inside": ((0, 0.7493, 0.9603, 1), (-1.416, -0.2252, 0.5957, 1.045)),
+    "fg_border": ((0, 0.6462, 0.8148, 0.9947, 1), (1.608, 0.4618, -0.4165, -0.4318, -1.221)),
+    "robust_inside": ((0, 0.4545, 0.7525, 0.943, 1), (0.4042, -0.2934, -0.5708, 0.1384, 0.3216)),
+    "robust_border": ((0, 0.2077, 0.4113, 0.6289, 1), (0.8159, 0.3125, 0.2656, 0.1385, -1.533)),
+    "long_thin": ((0, 1), (2.568, -2.568)),
+    "on_surface": ((0, 0.5931, 1), (0.2308, -0.3239, 0.09309)),
+    "log_area": ((-8.51, -6.734, -5.945, -4.942, -1.899), (-2.349, -1.48, -0.3279, 2.023, 2.134)),
+    "log_aspect": ((0, 0.2113, 0.5978, 1.137, 4.357), (0.7267, 0.8604, 0.5902, 0.5365, -2.714)),
+    "edge_rim": ((0.01487, 0.3657, 0.4643, 0.5886, 1.015), (0.9436, 1.574, 0.9736, 0.5116, -4.003)),
+    "edge_inside": ((0.01257, 0.2413, 0.3132, 0.4323, 1), (-2.485, -0.6343, -0.4442, 0.169, 3.395)),
+    "plain_ring": ((0, 0.1326, 0.2714, 0.42, 1), (-0.6257, 0.6657, 0.351, 0.3731, -0.7641)),
+    "robust_contrast": ((-0.8844, 0.02964, 0.1828, 0.3139, 0.8486), (1.709, -0.4341, -0.7395, -0.4249, -0.111)),
+}

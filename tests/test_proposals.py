@@ -10,17 +10,28 @@ import pytest
 
 from core_model.boxes import iou_matrix
 from core_model.pfnpic import load_split
-from core_model.proposals import DetectorSim, propose_regions, recall, simulate_detections
+from core_model.proposals import (
+    MAX_REGIONS,
+    DetectorSim,
+    propose_regions,
+    recall,
+    simulate_detections,
+)
 from core_model.scene import load_image
 
 FIXTURES = Path(__file__).parent / "fixtures"
 REAL = json.loads((FIXTURES / "real_photo_boxes.json").read_text())
-# Measured with the defaults (bench/bench_proposals.py, docs/benchmarks.md): 14 of the 21
-# annotated objects (0.667) at 40 regions. The margin lets two more go before this fails.
-REAL_PHOTO_RECALL_FLOOR = 12 / 21
-# Generated tabletop scenes, seed 3, images 0-3: 68 of 84 objects (0.810) at 40 regions. The
-# brief's target is 0.9; docs/benchmarks.md says where the missing ones go.
-GENERATED_RECALL_FLOOR = 0.81 - 0.06
+# Measured with the defaults (the default cap, MAX_REGIONS = 100; bench/bench_proposals.py,
+# docs/benchmarks.md): 19 of the 21 annotated objects (0.905). The margin lets two more go
+# before this fails.
+REAL_PHOTO_RECALL_FLOOR = 17 / 21
+# Generated tabletop scenes, seed 3, 4 images: 81 of 84 objects (0.964) at the default cap;
+# the margin lets three more go. This small set is easier than most: 20-image sets of other
+# seeds give 0.91-0.94 (docs/benchmarks.md).
+GENERATED_RECALL_FLOOR = 78 / 84
+# The requirement: recall >= 0.9 on generated scenes at the default cap. Seed 3, 10 images:
+# 186 of 199 objects (0.935); 0.9 is 180, so six more may go before this fails.
+GENERATED_RECALL_TARGET = 0.9
 
 
 def scenes(count: int, seed: int = 0):
@@ -94,24 +105,39 @@ def test_proposer_recall_on_the_real_photo():
     image = load_image(REAL["image"])
     gt = np.array(list(REAL["boxes"].values()), np.float32)
     assert image.shape[:2] == (REAL["height"], REAL["width"])
-    det = propose_regions(image, max_regions=40)
-    assert len(det) <= 40 and np.all(np.diff(det.scores) <= 0)
+    det = propose_regions(image)
+    assert len(det) <= MAX_REGIONS and np.all(np.diff(det.scores) <= 0)
     assert (det.boxes[:, :2] >= 0).all() and (det.boxes[:, 2] <= REAL["width"]).all()
     assert recall(det.boxes, gt) >= REAL_PHOTO_RECALL_FLOOR
 
 
-@pytest.mark.slow
-def test_proposer_recall_on_generated_tabletop_scenes(tmp_path: Path):
+def generated_recall(root: Path, images: int, seed: int) -> tuple[int, int]:
+    """(objects found at IoU >= 0.5 with the default cap, objects) over generated scenes (the
+    ranking was fitted on seeds 5, 7 and 13, none of the seeds used here)."""
     from core_model.synth import generate
-    generate("tabletop", tmp_path, images=4, seed=3, progress=False)
+    generate("tabletop", root, images=images, seed=seed, progress=False)
     found = total = 0
     for split in ("train", "validation", "test"):
-        for record in load_split(tmp_path, split).records:
-            det = propose_regions(load_image(record.image_path), max_regions=40)
+        for record in load_split(root, split).records:
+            det = propose_regions(load_image(record.image_path))
+            assert len(det) <= MAX_REGIONS
             found += round(recall(det.boxes, record.gt_boxes) * len(record.objects))
             total += len(record.objects)
+    return found, total
+
+
+@pytest.mark.slow
+def test_proposer_recall_on_generated_tabletop_scenes(tmp_path: Path):
+    found, total = generated_recall(tmp_path, images=4, seed=3)
     assert total == 84
     assert found / total >= GENERATED_RECALL_FLOOR
+
+
+@pytest.mark.slow
+def test_proposer_meets_the_recall_target_on_generated_tabletop_scenes(tmp_path: Path):
+    found, total = generated_recall(tmp_path, images=10, seed=3)
+    assert total == 199
+    assert found / total >= GENERATED_RECALL_TARGET, f"{found} of {total}"
 
 
 def test_proposer_finds_every_object_of_the_fixture_scenes():
