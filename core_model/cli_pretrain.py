@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
+import sys
 
 from .cli_train import parse_overrides
 from .config import make_config
@@ -57,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
                          seed=args.seed, data_seed=args.data_seed, precision=args.precision,
                          save_every=args.save_every)
     summary = pretrain(args.data, args.out, model_config, cfg, resume=args.resume,
-                       progress=not args.no_progress, stop_at=args.stop_at)
+                       progress=not args.no_progress, stop_at=args.stop_at,
+                       command="tdu " + shlex.join(sys.argv[1:]))
     print(json.dumps(summary, indent=2))
     return 0

@@ -11,7 +11,7 @@ import json
 import sys
 import warnings
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -153,6 +153,23 @@ class MLUFIDataset(torch.utils.data.Dataset):
         self.token_ids = encode_all([s.instruction for s in self.samples], tokenizer,
                                     config.max_text_len, f"{root} {split}")
         self.pad_id = tokenizer.pad_id
+        self.regions_encoded = False
+
+    @torch.no_grad()
+    def encode_regions(self, encoder: torch.nn.Module, chunk: int = 4096) -> None:
+        """Replace every crop by the frozen region encoder's feature, once: a training step then
+        skips the CNN (about half its time). fp32, as the scorer computes them."""
+        if self.regions_encoded:
+            return
+        was_training = encoder.training
+        encoder.eval()
+        for name, r in self.regions.items():
+            crops = torch.from_numpy(r.inputs)
+            features = torch.cat([encoder(crops[k:k + chunk]).float()
+                                  for k in range(0, len(crops), chunk)])
+            self.regions[name] = replace(r, inputs=features.numpy())
+        encoder.train(was_training)
+        self.regions_encoded = True
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -184,7 +201,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
                      region_loc=torch.from_numpy(np.concatenate(locs)),
                      target_index=torch.tensor(targets), context_index=context_index,
                      context_mask=context_mask,
-                     labels=torch.tensor([self.samples[i].label for i in indices]))
+                     labels=torch.tensor([self.samples[i].label for i in indices]),
+                     regions_encoded=self.regions_encoded)
 
     def eval_batches(self, batch_size: int) -> Iterator[list[int]]:
         """In dataset order, which keeps an image's samples together."""

@@ -34,10 +34,12 @@ class Batch:
     context_index: torch.Tensor  # [B, N] long, index into R (padding points at 0)
     context_mask: torch.Tensor   # [B, N] bool
     labels: torch.Tensor | None = None  # [B] long, 1 = the candidate is the target
+    regions_encoded: bool = False  # `regions` already holds the (frozen) region encoder's output
 
     def to(self, device: torch.device | str) -> Batch:
-        return Batch(**{f.name: None if getattr(self, f.name) is None
-                        else getattr(self, f.name).to(device) for f in fields(self)})
+        return Batch(**{f.name: getattr(self, f.name).to(device)
+                        if isinstance(getattr(self, f.name), torch.Tensor)
+                        else getattr(self, f.name) for f in fields(self)})
 
     @property
     def size(self) -> int:
@@ -188,7 +190,8 @@ class TargetDependentUniter(nn.Module):
         types = self.token_type.weight
         text = self.text_embedder(batch.input_ids, types[TEXT_TYPE])
         if features is None:
-            features = self.region_encoder(batch.regions)
+            features = (batch.regions if batch.regions_encoded
+                        else self.region_encoder(batch.regions))
         context_projected = self.image_embedder.project(features, batch.region_loc)
         target_embedder = self.separate_target_embedder or self.image_embedder
         target_projected = (context_projected if self.separate_target_embedder is None

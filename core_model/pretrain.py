@@ -302,8 +302,9 @@ def task_loss(model: Pretrainer, corpus: PretrainCorpus, task: str, chosen: list
 
 def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig,
              cfg: PretrainConfig, *, resume: bool = False, progress: bool = True,
-             stop_at: int | None = None) -> dict:
+             stop_at: int | None = None, command: str | None = None) -> dict:
     from .train import learning_rate, make_optimizer
+    started = time.time()
     out = Path(out)
     state_path = out / "latest.pt"
     if state_path.is_file() and not resume:
@@ -315,17 +316,17 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
     apply_text_init(backbone, tokenizer)
     model = Pretrainer(backbone, len(corpus.kinds), len(corpus.colours))
     optimizer = make_optimizer(model, cfg)
-    step = 0
+    step, wall = 0, 0.0
     if resume:
         state = torch.load(state_path, weights_only=False)
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
-        step = state["step"]
+        step, wall = state["step"], state.get("wall_seconds", 0.0)
         torch.set_rng_state(state["torch_rng"])
     out.mkdir(parents=True, exist_ok=True)
     if not resume:
         (out / "pretrain_config.json").write_text(json.dumps(
-            {"model": model_config.to_dict(), "pretrain": asdict(cfg),
+            {"command": command, "model": model_config.to_dict(), "pretrain": asdict(cfg),
              "data": [str(r) for r in roots], "pairs": len(corpus.pairs),
              "images": len(corpus.images)}, indent=2))
     names = [t for t in TASKS if cfg.mix.get(t, 0) > 0]
@@ -366,7 +367,11 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
                             extra={"pretrain_step": step, "pretrain_config": asdict(cfg)})
             tmp = out / "latest.pt.tmp"
             torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                        "step": step, "torch_rng": torch.get_rng_state()}, tmp)
+                        "step": step, "torch_rng": torch.get_rng_state(),
+                        "wall_seconds": wall + time.time() - started}, tmp)
             tmp.replace(state_path)
     bar.close()
-    return {"steps": step, "pairs": len(corpus.pairs), "backbone": str(out / "backbone")}
+    summary = {"steps": step, "pairs": len(corpus.pairs), "backbone": str(out / "backbone"),
+               "wall_seconds": wall + time.time() - started}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary

@@ -177,6 +177,9 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
                                     features_dir=cfg.features_dir, progress=progress and rank == 0,
                                     context_fraction=cfg.context_fraction)
                 for split in ("train", "validation", "test")}
+    if cfg.freeze_region_encoder and model_config.region_features == "cnn":
+        for dataset in datasets.values():
+            dataset.encode_regions(model.region_encoder)
     train_set = datasets["train"]
     if len(train_set) < cfg.batch_size:
         raise ValueError(f"the train split has {len(train_set)} samples, fewer than one batch")

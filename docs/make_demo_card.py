@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import shutil
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from core_model.checkpoint import load_checkpoint
 from core_model.dataset import MLUFIDataset
@@ -66,14 +66,16 @@ def main() -> None:
         lines.append(f"tdu synth --domain {domain} --out {args.data / domain} --images "
                      f"{synth['images']} --seed {synth['seed']} --workers 2")
     lines += [f"tdu data merge {' '.join(str(args.data / d) for d, *_ in rows)} --out "
-              f"{train_config['data']}", "```", "", "Training:", "", "```bash",
+              f"{train_config['data']}", "```", ""]
+    lines += pretraining_lines(train_config["train"].get("init"))
+    lines += ["Training:", "", "```bash",
               train_config.get("command") or "(command not recorded)", "```", "",
               f"- detector simulation and negative draw seed (`--data-seed`): {seed}",
               f"- samples: {summary['sizes']}",
               f"- steps: {summary['steps']}, best validation at step {summary['best_step']}",
               f"- wall time: {summary['wall_seconds'] / 60:.1f} min on this machine "
-              f"({platform.machine()}, {torch.get_num_threads()} threads, shared with other "
-              f"work)",
+              f"({platform.machine()}, {os.cpu_count()} cores; the threads as --threads in the "
+              f"command)",
               f"- parameters: {model.num_parameters(include_region_encoder=True):,} "
               f"({model.num_parameters():,} without the region CNN); weights "
               f"{weights.stat().st_size / 1e6:.1f} MB", "",
@@ -106,6 +108,22 @@ def main() -> None:
             src = args.run / "best" / name
             (shutil.copytree if src.is_dir() else shutil.copy2)(src, BUNDLED_DEMO / name)
         print(f"shipped {args.run / 'best'} -> {BUNDLED_DEMO}")
+
+
+def pretraining_lines(init: str | None) -> list[str]:
+    """The pretraining run the training started from (--init), as recorded in its folder."""
+    if not init:
+        return []
+    config_path = Path(init) / "pretrain_config.json"
+    if not config_path.is_file():
+        return [f"Started from `{init}` (a checkpoint, not a pretraining run).", ""]
+    config = json.loads(config_path.read_text())
+    summary_path = Path(init) / "summary.json"
+    wall = (f", {json.loads(summary_path.read_text())['wall_seconds'] / 60:.1f} min"
+            if summary_path.is_file() else "")
+    return ["Pretraining (the region CNN learns kinds and colours on separate images; "
+            f"{config['pretrain']['steps']} steps{wall}):", "", "```bash",
+            config.get("command") or "(command not recorded)", "```", ""]
 
 
 if __name__ == "__main__":

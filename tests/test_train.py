@@ -209,3 +209,31 @@ def test_precomputed_npz_features_train_the_paper_layout(toy, tmp_path):
     with pytest.raises(Exception, match="64"):
         train(toy, tmp_path / "wrong", make_config("tiny", feature_dim=64),
               recipe(steps=4, features_dir=str(features)), progress=False)
+
+
+def test_a_frozen_region_encoder_runs_once_and_changes_nothing(toy, tmp_path):
+    """With the CNN frozen, the dataset holds its features instead of crops; the model then
+    gives the same logits as when it reads the crops itself."""
+    from core_model.model import TargetDependentUniter
+    from core_model.tokenizer import InstructionTokenizer
+    config = micro_config()
+    torch.manual_seed(0)
+    model = TargetDependentUniter(config).eval()
+    tokenizer = InstructionTokenizer(max_len=config.max_text_len)
+    crops = MLUFIDataset(toy, "validation", config, tokenizer, size=None, progress=False)
+    encoded = MLUFIDataset(toy, "validation", config, tokenizer, size=None, progress=False)
+    encoded.encode_regions(model.region_encoder)
+    indices = list(range(min(8, len(crops))))
+    a, b = crops.collate(indices), encoded.collate(indices)
+    assert a.regions.dtype == torch.uint8 and b.regions.shape[1] == config.feature_dim
+    with torch.no_grad():
+        torch.testing.assert_close(model(a).logits, model(b).logits, atol=1e-5, rtol=1e-4)
+    run = train(toy, tmp_path / "frozen", config, recipe(freeze_region_encoder=True),
+                progress=False)
+    assert run["steps"] == 8
+    after, _, _ = load_checkpoint(tmp_path / "frozen" / "latest")
+    torch.manual_seed(0)
+    start = TargetDependentUniter(config).state_dict()
+    for name, tensor in after.state_dict().items():
+        if name.startswith("region_encoder."):
+            assert torch.equal(tensor, start[name]), name
