@@ -153,7 +153,7 @@ def propose_regions(image: np.ndarray, max_regions: int = MAX_REGIONS, *, work_s
                     nms_iou: float = 0.5) -> Detections:
     """Class-agnostic object regions of an RGB uint8 image, best first, at most `max_regions`
     (default `MAX_REGIONS`, 100: UNITER takes 10-100 boxes, and on generated tabletop scenes of
-    ~20 objects recall at IoU 0.5 passes 0.9 only from about 80 regions on).
+    ~20 objects recall at IoU 0.5 passes 0.9 only at 60-100 regions, depending on the scenes).
 
     Candidates are the connected parts of what differs from the plain background (white paper)
     at several thresholds, and the regions of a selective-search-like grouping of superpixels,

@@ -26,8 +26,8 @@ REAL = json.loads((FIXTURES / "real_photo_boxes.json").read_text())
 # before this fails.
 REAL_PHOTO_RECALL_FLOOR = 17 / 21
 # Generated tabletop scenes, seed 3, 4 images: 81 of 84 objects (0.964) at the default cap;
-# the margin lets three more go. This small set is easier than most: 20-image sets of other
-# seeds give 0.91-0.94 (docs/benchmarks.md).
+# the margin lets three more go. This small set is easier than most: 30-image sets of seeds
+# 11, 21, 31 and 41 give 0.906-0.938 (docs/benchmarks.md).
 GENERATED_RECALL_FLOOR = 78 / 84
 # The requirement: recall >= 0.9 on generated scenes at the default cap. Seed 3, 10 images:
 # 186 of 199 objects (0.935); 0.9 is 180, so six more may go before this fails.
