@@ -12,6 +12,7 @@ import numpy as np
 from .checkpoint import load_checkpoint
 from .dataset import MLUFIDataset
 from .evaluate import (
+    accuracy_by_candidate,
     accuracy_by_kind,
     confusion,
     format_report,
@@ -47,13 +48,14 @@ def run(args: argparse.Namespace) -> int:
     labels = np.array([s.label for s in dataset.samples])
     metrics = confusion(labels, probs > 0.5)
     by_kind = accuracy_by_kind(dataset.samples, probs)
+    by_candidate = accuracy_by_candidate(dataset.samples, probs, dataset.records)
     path = Path(args.predictions or Path(args.checkpoint) / f"predictions-{args.split}.jsonl")
     write_predictions(path, prediction_records(dataset.samples, probs, args.split,
                                                str(args.checkpoint)))
     if args.json:
-        print(json.dumps({"metrics": metrics, "by_kind": by_kind, "predictions": str(path)},
-                         indent=2))
+        print(json.dumps({"metrics": metrics, "by_kind": by_kind, "by_candidate": by_candidate,
+                          "predictions": str(path)}, indent=2))
     else:
-        print(format_report(metrics, by_kind))
+        print(format_report(metrics, by_kind, by_candidate))
         print(f"predictions: {path}")
     return 0

@@ -1,5 +1,5 @@
 """The paper's evaluation: accuracy at p > 0.5, the Table IV confusion matrix, and a breakdown
-by instruction kind; plus the per-sample predictions file the viewer and recordings read."""
+by instruction kind and by what the candidate is; plus the per-sample predictions file the viewer and recordings read."""
 
 from __future__ import annotations
 
@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .boxes import iou_matrix
+from .pfnpic import ImageRecord
 from .samples import Sample
 
 
@@ -65,6 +67,33 @@ def accuracy_by_kind(samples: Iterable[Sample], probs: np.ndarray) -> dict[str, 
     return {g: confusion(np.array(lab), np.array(pred)) for g, (lab, pred) in groups.items()}
 
 
+def candidate_group(sample: Sample, record: ImageRecord) -> str:
+    """What the candidate box is: the target, another annotated object (of the target's kind
+    or not, where the data names kinds), or background / a part (IoU < 0.5 with every object).
+    Negatives of the first kind need the words; the last only objectness."""
+    if sample.label == 1:
+        return "the target"
+    iou = iou_matrix(np.asarray([sample.cand_box], np.float32), record.gt_boxes)[0]
+    j = int(iou.argmax()) if len(iou) else -1
+    if j < 0 or iou[j] < 0.5:
+        return "background or part"
+    kind = record.objects[j].extra.get("kind")
+    if kind is None:
+        return "another object"
+    target = next(o for o in record.objects if o.index == sample.object_index)
+    same = kind == target.extra.get("kind")
+    return f"another object, {'same' if same else 'other'} kind"
+
+
+def accuracy_by_candidate(samples: Iterable[Sample], probs: np.ndarray,
+                          records: dict[str, ImageRecord]) -> dict[str, dict]:
+    groups: dict[str, list[bool]] = {}
+    for s, p in zip(samples, probs, strict=True):
+        groups.setdefault(candidate_group(s, records[s.image_file]), []).append(
+            bool(p > 0.5) == bool(s.label))
+    return {g: {"n": len(v), "accuracy": float(np.mean(v))} for g, v in groups.items()}
+
+
 def prediction_records(samples: Iterable[Sample], probs: np.ndarray, split: str,
                        checkpoint: str) -> list[dict]:
     out = []
@@ -99,7 +128,8 @@ def read_predictions(path: str | Path) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
-def format_report(metrics: dict, by_kind: dict[str, dict]) -> str:
+def format_report(metrics: dict, by_kind: dict[str, dict],
+                  by_candidate: dict[str, dict] | None = None) -> str:
     lines = [f"accuracy {metrics['accuracy']:.4f} on {metrics['n']} samples",
              "confusion matrix (paper Table IV):",
              f"  TP {metrics['tp']:6d}   FN {metrics['fn']:6d}",
@@ -107,4 +137,8 @@ def format_report(metrics: dict, by_kind: dict[str, dict]) -> str:
              "accuracy by instruction kind:"]
     for group, m in sorted(by_kind.items(), key=lambda kv: (kv[0] != "all", kv[0])):
         lines.append(f"  {group:18s} {m['accuracy']:.4f}  (n={m['n']})")
+    if by_candidate:
+        lines.append("accuracy by what the candidate is:")
+        for group, m in sorted(by_candidate.items()):
+            lines.append(f"  {group:30s} {m['accuracy']:.4f}  (n={m['n']})")
     return "\n".join(lines)

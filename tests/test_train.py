@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ import torch
 from core_model import make_config
 from core_model.checkpoint import CheckpointError, load_checkpoint
 from core_model.dataset import DataConfigError, MLUFIDataset, training_order
-from core_model.evaluate import accuracy_by_kind, confusion
+from core_model.evaluate import accuracy_by_candidate, accuracy_by_kind, confusion
 from core_model.samples import Sample
 from core_model.train import TrainConfig, learning_rate, train
 
@@ -132,6 +133,27 @@ def test_accuracy_by_instruction_kind():
     assert by_kind["needs context"]["n"] == 2
 
 
+def test_accuracy_by_what_the_candidate_is():
+    from core_model.pfnpic import ImageRecord, ObjectRecord
+    boxes = [[0, 0, 10, 10], [20, 0, 30, 10], [40, 0, 50, 10]]
+    objects = [ObjectRecord(np.array(b, np.float32), "tl", ["i"], k, {"kind": kind})
+               for k, (b, kind) in enumerate(zip(boxes, ["cup", "cup", "bottle"], strict=True))]
+    record = ImageRecord(Path("a.png"), "a.png", 100, 100, objects, "x")
+
+    def sample(label, box):
+        return Sample(id="x", image_file="a.png", object_index=0, instruction_index=0,
+                      instruction="i", cand_idx=0, cand_box=box, gt_box=boxes[0], iou=0.0,
+                      label=label)
+    samples = [sample(1, boxes[0]), sample(0, boxes[1]), sample(0, boxes[2]),
+               sample(0, [60, 60, 90, 90]), sample(0, [20, 0, 24, 10])]
+    probs = np.array([0.9, 0.8, 0.2, 0.1, 0.7])
+    groups = accuracy_by_candidate(samples, probs, {"a.png": record})
+    assert groups == {"the target": {"n": 1, "accuracy": 1.0},
+                      "another object, same kind": {"n": 1, "accuracy": 0.0},
+                      "another object, other kind": {"n": 1, "accuracy": 1.0},
+                      "background or part": {"n": 2, "accuracy": 0.5}}
+
+
 def test_tdu_eval_prints_the_report_and_writes_predictions(toy, tmp_path):
     train(toy, tmp_path / "run", micro_config(), recipe(steps=4), progress=False)
     out = subprocess.run([sys.executable, "-m", "core_model.cli", "eval", "--checkpoint",
@@ -141,6 +163,7 @@ def test_tdu_eval_prints_the_report_and_writes_predictions(toy, tmp_path):
     report = json.loads(out.stdout)
     lines = [json.loads(x) for x in open(report["predictions"])]
     m = report["metrics"]
+    assert sum(g["n"] for g in report["by_candidate"].values()) == m["n"]
     assert len(lines) == m["n"] and m["tp"] + m["tn"] + m["fp"] + m["fn"] == m["n"]
     first = lines[0]
     assert {"id", "instruction", "cand_box", "target_box", "label", "p", "pred"} <= set(first)
