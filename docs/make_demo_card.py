@@ -1,8 +1,8 @@
 """Ship a trained run as the package's demo model and write its model card from the run itself.
 
-    python docs/make_demo_card.py --run runs/demo --data data/demo --ship
+    python docs/make_demo_card.py --run runs/demo --ship
 
-Evaluates RUN/best on each domain's test split (paper-sized), copies RUN/best into
+Evaluates RUN/best on the test split (paper-sized) of each domain its data merges, copies RUN/best into
 core_model/demo_model (with --ship), and writes docs/demo-model.md. Every figure in the card is
 read from the run folder or computed here.
 """
@@ -29,9 +29,6 @@ KEEP = ("config.json", "model.safetensors", "tokenizer")
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--run", type=Path, required=True)
-    p.add_argument("--data", type=Path, required=True,
-                   help="folder holding the per-domain folders (tabletop/, room/) the run's "
-                        "merged data came from")
     p.add_argument("--ship", action="store_true", help="copy RUN/best into the package")
     p.add_argument("--card", type=Path, default=Path("docs/demo-model.md"))
     args = p.parse_args()
@@ -41,17 +38,14 @@ def main() -> None:
     model, tokenizer, meta = load_checkpoint(args.run / "best")
     seed = meta["extra"]["train_config"]["data_seed"]
     rows = []
-    for domain in ("tabletop", "room"):
-        folder = args.data / domain
-        if not folder.is_dir():
-            continue
-        synth = json.loads((folder / "synth.json").read_text())
+    for folder in domain_folders(Path(train_config["data"])):
+        domain = json.loads((folder / "synth.json").read_text())["domain"]
         ds = MLUFIDataset(folder, "test", model.config, tokenizer, size="paper", seed=seed,
                           progress=False)
         probs = predict(model, ds)
         m = confusion(np.array([s.label for s in ds.samples]), probs > 0.5)
         kinds = accuracy_by_kind(ds.samples, probs)
-        rows.append((domain, synth, m, kinds))
+        rows.append((domain, m, kinds))
 
     weights = args.run / "best" / "model.safetensors"
     lines = [
@@ -59,16 +53,15 @@ def main() -> None:
         "Target-dependent UNITER in the `demo` configuration, trained on tdu's generated "
         "benchmark (both domains in one folder), shipped in `core_model/demo_model/` and opened "
         "by `Scorer.default()` and `tdu-viewer`. This card is written by "
-        "`python docs/make_demo_card.py --run RUN --data DATA --ship`.", "",
+        "`python docs/make_demo_card.py --run RUN --ship`.", "",
         "## How it was made", "",
         "Data (deterministic for its seed):", "", "```bash"]
-    for domain, synth, _, _ in rows:
-        lines.append(f"tdu synth --domain {domain} --out {args.data / domain} --images "
-                     f"{synth['images']} --seed {synth['seed']} --workers 2")
-    lines += [f"tdu data merge {' '.join(str(args.data / d) for d, *_ in rows)} --out "
-              f"{train_config['data']}", "```", ""]
-    lines += pretraining_lines(train_config["train"].get("init"))
-    lines += ["Training:", "", "```bash",
+    for folder in dict.fromkeys(data_folders(train_config)):
+        lines += data_commands(Path(folder))
+    lines += ["```", ""]
+    lines += init_lines(train_config["train"].get("init"))
+    lines += ["Training" + (", last stage:" if is_training_run(train_config) else ":"), "",
+              "```bash",
               train_config.get("command") or "(command not recorded)", "```", "",
               f"- detector simulation and negative draw seed (`--data-seed`): {seed}",
               f"- samples: {summary['sizes']}",
@@ -85,10 +78,10 @@ def main() -> None:
               f"(the paper's protocol).", "",
               "Per domain, paper-sized test splits:", "",
               "| domain | n | accuracy [%] | TP | TN | FP | FN |", "|---|---|---|---|---|---|---|"]
-    for domain, _, m, _ in rows:
+    for domain, m, _ in rows:
         lines.append(f"| {domain} | {m['n']} | {100 * m['accuracy']:.2f} | {m['tp']} | "
                      f"{m['tn']} | {m['fp']} | {m['fn']} |")
-    for domain, _, _, kinds in rows:
+    for domain, _, kinds in rows:
         lines += ["", f"By instruction kind, {domain}:", "", "| instructions | n | accuracy [%] |",
                   "|---|---|---|"]
         for group, m in sorted(kinds.items(), key=lambda kv: (kv[0] != "all", kv[0])):
@@ -110,20 +103,66 @@ def main() -> None:
         print(f"shipped {args.run / 'best'} -> {BUNDLED_DEMO}")
 
 
-def pretraining_lines(init: str | None) -> list[str]:
-    """The pretraining run the training started from (--init), as recorded in its folder."""
+def domain_folders(folder: Path) -> list[Path]:
+    """The single-domain folders a (merged) generated folder is made of."""
+    synth = json.loads((folder / "synth.json").read_text())
+    if synth["domain"] != "mixed":
+        return [folder]
+    return [Path(c["path"]) for c in synth["components"]]
+
+
+def data_folders(train_config: dict) -> list[str]:
+    """Every data folder behind the run, earliest first: pretraining corpora, earlier stages."""
+    init = train_config["train"].get("init")
+    earlier: list[str] = []
+    if init and (Path(init) / "pretrain_config.json").is_file():
+        earlier = json.loads((Path(init) / "pretrain_config.json").read_text())["data"]
+    elif init and (Path(init).parent / "train_config.json").is_file():
+        earlier = data_folders(json.loads((Path(init).parent / "train_config.json").read_text()))
+    return earlier + [train_config["data"]]
+
+
+def is_training_run(train_config: dict) -> bool:
+    init = train_config["train"].get("init")
+    return bool(init) and (Path(init).parent / "train_config.json").is_file()
+
+
+def data_commands(folder: Path) -> list[str]:
+    """The `tdu synth` (and `tdu data merge`) commands that rebuild a generated folder."""
+    synth = json.loads((folder / "synth.json").read_text())
+    if synth["domain"] != "mixed":
+        return [f"tdu synth --domain {synth['domain']} --out {folder} --images "
+                f"{synth['images']} --seed {synth['seed']} --workers 2"]
+    parts = domain_folders(folder)
+    return [line for part in parts for line in data_commands(part)] + [
+        f"tdu data merge {' '.join(map(str, parts))} --out {folder}"]
+
+
+def init_lines(init: str | None) -> list[str]:
+    """The runs the training started from (--init, recursively), as recorded in their folders:
+    a pretraining run, or a checkpoint of an earlier training run."""
     if not init:
         return []
-    config_path = Path(init) / "pretrain_config.json"
-    if not config_path.is_file():
-        return [f"Started from `{init}` (a checkpoint, not a pretraining run).", ""]
-    config = json.loads(config_path.read_text())
-    summary_path = Path(init) / "summary.json"
-    wall = (f", {json.loads(summary_path.read_text())['wall_seconds'] / 60:.1f} min"
-            if summary_path.is_file() else "")
-    return ["Pretraining (the region CNN learns kinds and colours on separate images; "
-            f"{config['pretrain']['steps']} steps{wall}):", "", "```bash",
+    path = Path(init)
+    if (path / "pretrain_config.json").is_file():
+        config = json.loads((path / "pretrain_config.json").read_text())
+        summary = path / "summary.json"
+        wall = (f", {json.loads(summary.read_text())['wall_seconds'] / 60:.1f} min"
+                if summary.is_file() else "")
+        return ["Pretraining (the region CNN learns kinds and colours on separate images; "
+                f"{config['pretrain']['steps']} steps{wall}):", "", "```bash",
+                config.get("command") or "(command not recorded)", "```", ""]
+    run = path.parent
+    if (run / "train_config.json").is_file():
+        config = json.loads((run / "train_config.json").read_text())
+        summary = json.loads((run / "summary.json").read_text())
+        return init_lines(config["train"].get("init")) + [
+            f"Training, first stage ({summary['steps']} steps, "
+            f"{summary['wall_seconds'] / 60:.1f} min; best validation "
+            f"{100 * summary['validation_accuracy']:.2f} % at step {summary['best_step']}, "
+            f"whose `{path.name}/` checkpoint the next stage starts from):", "", "```bash",
             config.get("command") or "(command not recorded)", "```", ""]
+    return [f"Started from `{init}` (a checkpoint whose run is not recorded here).", ""]
 
 
 if __name__ == "__main__":
