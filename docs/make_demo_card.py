@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core_model.checkpoint import load_checkpoint
+from core_model.checkpoint import load_checkpoint, read_meta
 from core_model.dataset import MLUFIDataset
 from core_model.evaluate import accuracy_by_kind, confusion, predict
 from core_model.paths import BUNDLED_DEMO
@@ -155,13 +155,12 @@ def init_lines(init: str | None) -> list[str]:
     run = path.parent
     if (run / "train_config.json").is_file():
         config = json.loads((run / "train_config.json").read_text())
-        summary = json.loads((run / "summary.json").read_text())
+        start = read_meta(path)["extra"]
         return init_lines(config["train"].get("init")) + [
-            f"Training, first stage ({summary['steps']} steps, "
-            f"{summary['wall_seconds'] / 60:.1f} min; best validation "
-            f"{100 * summary['validation_accuracy']:.2f} % at step {summary['best_step']}, "
-            f"whose `{path.name}/` checkpoint the next stage starts from):", "", "```bash",
-            config.get("command") or "(command not recorded)", "```", ""]
+            f"Training, earlier stage; the next stage starts from its `{path.name}/` checkpoint "
+            f"(step {start['step']}: validation {100 * start['validation']['accuracy']:.2f} %, "
+            f"test {100 * start['test']['accuracy']:.2f} % on that stage's data):", "",
+            "```bash", config.get("command") or "(command not recorded)", "```", ""]
     return [f"Started from `{init}` (a checkpoint whose run is not recorded here).", ""]
 
 
