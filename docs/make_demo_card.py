@@ -31,6 +31,8 @@ def main() -> None:
     p.add_argument("--run", type=Path, required=True)
     p.add_argument("--ship", action="store_true", help="copy RUN/best into the package")
     p.add_argument("--card", type=Path, default=Path("docs/demo-model.md"))
+    p.add_argument("--results", type=Path, default=Path("docs/results.md"),
+                   help="its demo section (between the demo markers) is rewritten")
     args = p.parse_args()
 
     summary = json.loads((args.run / "summary.json").read_text())
@@ -67,8 +69,9 @@ def main() -> None:
               f"- samples: {summary['sizes']}",
               f"- steps: {summary['steps']}, best validation at step {summary['best_step']}",
               f"- wall time: {summary['wall_seconds'] / 60:.1f} min on this machine "
-              f"({platform.machine()}, {os.cpu_count()} cores; the threads as --threads in the "
-              f"command)",
+              f"({chain_seconds(train_config, summary) / 60:.1f} min with pretraining and every "
+              f"stage; {platform.machine()}, {os.cpu_count()} cores, the threads as --threads "
+              f"in the commands)",
               f"- parameters: {model.num_parameters(include_region_encoder=True):,} "
               f"({model.num_parameters():,} without the region CNN); weights "
               f"{weights.stat().st_size / 1e6:.1f} MB", "",
@@ -93,6 +96,7 @@ def main() -> None:
               "split or become [UNK] (the viewer marks them)."]
     args.card.write_text("\n".join(lines) + "\n")
     print(f"wrote {args.card}")
+    write_results_section(args.results, args.card, train_config, summary, rows)
     if args.ship:
         if BUNDLED_DEMO.exists():
             shutil.rmtree(BUNDLED_DEMO)
@@ -101,6 +105,55 @@ def main() -> None:
             src = args.run / "best" / name
             (shutil.copytree if src.is_dir() else shutil.copy2)(src, BUNDLED_DEMO / name)
         print(f"shipped {args.run / 'best'} -> {BUNDLED_DEMO}")
+
+
+def write_results_section(results: Path, card: Path, train_config: dict, summary: dict,
+                          rows: list) -> None:
+    """The demo model's figures in docs/results.md, against the issue's 95 % tabletop bar."""
+    start, end = "<!-- demo:start -->", "<!-- demo:end -->"
+    text = results.read_text()
+    if text.count(start) != 1 or text.count(end) != 1:
+        raise SystemExit(f"{results} needs one {start} ... {end} section")
+    section = [start, "",
+               f"The shipped model ([{card.name}]({card.name}) has every command, from the data "
+               "to the pretraining):", "", "```bash", train_config.get("command") or "", "```", "",
+               f"Last stage {summary['steps']} steps, {summary['wall_seconds'] / 60:.1f} min "
+               f"(pretraining and every stage: {chain_seconds(train_config, summary) / 60:.1f} "
+               f"min on this machine); best "
+               f"validation {100 * summary['validation_accuracy']:.2f} % at step "
+               f"{summary['best_step']}, test {100 * summary['test_accuracy']:.2f} % there "
+               f"(both domains together: {summary['sizes']['validation']:,} validation and "
+               f"{summary['sizes']['test']:,} test samples). Per domain, on the paper-sized test "
+               "splits:", "",
+               "| domain | n | test accuracy [%] | TP | TN | FP | FN |",
+               "|---|---|---|---|---|---|---|"]
+    for domain, m, _ in rows:
+        section.append(f"| {domain} | {m['n']} | {100 * m['accuracy']:.2f} | {m['tp']} | "
+                       f"{m['tn']} | {m['fp']} | {m['fn']} |")
+    tabletop = [m["accuracy"] for domain, m, _ in rows if domain == "tabletop"]
+    if tabletop:
+        verdict = "meets" if tabletop[0] >= 0.95 else "falls short of"
+        section += ["", f"On `tabletop` this {verdict} the 95 % the training issue asks for "
+                    f"({100 * tabletop[0]:.2f} %)."]
+    section += ["", end]
+    before, rest = text.split(start)
+    results.write_text(before + "\n".join(section) + rest.split(end, 1)[1])
+    print(f"wrote the demo section of {results}")
+
+
+def chain_seconds(train_config: dict, summary: dict) -> float:
+    """Wall time of a run and of every run it started from (--init, recursively)."""
+    total = summary["wall_seconds"]
+    init = train_config["train"].get("init")
+    while init:
+        path = Path(init)
+        if (path / "pretrain_config.json").is_file():
+            return total + json.loads((path / "summary.json").read_text())["wall_seconds"]
+        if not (path.parent / "train_config.json").is_file():
+            return total
+        total += json.loads((path.parent / "summary.json").read_text())["wall_seconds"]
+        init = json.loads((path.parent / "train_config.json").read_text())["train"].get("init")
+    return total
 
 
 def domain_folders(folder: Path) -> list[Path]:

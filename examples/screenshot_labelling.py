@@ -88,6 +88,8 @@ def main() -> None:
             page = browser.new_page(viewport={"width": width, "height": height})
             page.goto(app.url)
             page.get_by_role("button", name="Save label (Enter)").wait_for(timeout=60_000)
+            while not app.pages:     # the page is registered once its GUI is built
+                time.sleep(0.05)
             tab = next(iter(app.pages.values()))
             page.keyboard.press("Enter")             # label the first failure as suggested
             page.get_by_text("Saved").first.wait_for(timeout=15_000)

@@ -49,6 +49,8 @@ try:
         page.get_by_text("Candidates (ranked)").wait_for(timeout=60_000)
         text = args.instruction or examples[0]
         page.locator(INSTRUCTION_INPUT).fill(text)
+        while not app.pages:     # the page is registered once its GUI is built
+            time.sleep(0.05)
         tab = next(iter(app.pages.values()))
         for _ in range(100):   # until the debounced rescore has run
             if tab.session.result is not None and tab.session.instruction == text:
