@@ -14,6 +14,7 @@ import json
 import os
 import platform
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +51,7 @@ def main() -> None:
         rows.append((domain, m, kinds))
 
     weights = args.run / "best" / "model.safetensors"
+    chain_wall = chain_seconds(train_config, summary)
     lines = [
         "# The shipped demo model", "",
         "Target-dependent UNITER in the `demo` configuration, trained on tdu's generated "
@@ -61,7 +63,7 @@ def main() -> None:
     for folder in dict.fromkeys(data_folders(train_config)):
         lines += data_commands(Path(folder))
     lines += ["```", ""]
-    lines += init_lines(train_config["train"].get("init"))
+    lines += init_lines(train_config)
     lines += ["Training" + (", last stage:" if is_training_run(train_config) else ":"), "",
               "```bash",
               train_config.get("command") or "(command not recorded)", "```", "",
@@ -69,7 +71,7 @@ def main() -> None:
               f"- samples: {summary['sizes']}",
               f"- steps: {summary['steps']}, best validation at step {summary['best_step']}",
               f"- wall time: {summary['wall_seconds'] / 60:.1f} min on this machine "
-              f"({chain_seconds(train_config, summary) / 60:.1f} min with pretraining and every "
+              f"({chain_wall / 60:.1f} min with pretraining and every "
               f"stage; {platform.machine()}, {os.cpu_count()} cores, the threads as --threads "
               f"in the commands)",
               f"- parameters: {model.num_parameters(include_region_encoder=True):,} "
@@ -96,7 +98,7 @@ def main() -> None:
               "split or become [UNK] (the viewer marks them)."]
     args.card.write_text("\n".join(lines) + "\n")
     print(f"wrote {args.card}")
-    write_results_section(args.results, args.card, train_config, summary, rows)
+    write_results_section(args.results, args.card, train_config, summary, chain_wall, rows)
     if args.ship:
         if BUNDLED_DEMO.exists():
             shutil.rmtree(BUNDLED_DEMO)
@@ -108,7 +110,7 @@ def main() -> None:
 
 
 def write_results_section(results: Path, card: Path, train_config: dict, summary: dict,
-                          rows: list) -> None:
+                          chain_wall: float, rows: list) -> None:
     """The demo model's figures in docs/results.md, against the issue's 95 % tabletop bar."""
     start, end = "<!-- demo:start -->", "<!-- demo:end -->"
     text = results.read_text()
@@ -118,7 +120,7 @@ def write_results_section(results: Path, card: Path, train_config: dict, summary
                f"The shipped model ([{card.name}]({card.name}) has every command, from the data "
                "to the pretraining):", "", "```bash", train_config.get("command") or "", "```", "",
                f"Last stage {summary['steps']} steps, {summary['wall_seconds'] / 60:.1f} min "
-               f"(pretraining and every stage: {chain_seconds(train_config, summary) / 60:.1f} "
+               f"(pretraining and every stage: {chain_wall / 60:.1f} "
                f"min on this machine); best "
                f"validation {100 * summary['validation_accuracy']:.2f} % at step "
                f"{summary['best_step']}, test {100 * summary['test_accuracy']:.2f} % there "
@@ -141,19 +143,37 @@ def write_results_section(results: Path, card: Path, train_config: dict, summary
     print(f"wrote the demo section of {results}")
 
 
-def chain_seconds(train_config: dict, summary: dict) -> float:
-    """Wall time of a run and of every run it started from (--init, recursively)."""
-    total = summary["wall_seconds"]
+@dataclass(frozen=True)
+class Stage:
+    """A run the training started from: "pretrain", "train" (a checkpoint of an earlier training
+    run) or "unknown" (a checkpoint whose run is not recorded here)."""
+    kind: str
+    init: Path
+    config: dict | None = None
+    summary: dict | None = None
+
+
+def earlier_stages(train_config: dict) -> list[Stage]:
+    """The --init chain behind a training run, earliest first, as recorded in the run folders."""
     init = train_config["train"].get("init")
-    while init:
-        path = Path(init)
-        if (path / "pretrain_config.json").is_file():
-            return total + json.loads((path / "summary.json").read_text())["wall_seconds"]
-        if not (path.parent / "train_config.json").is_file():
-            return total
-        total += json.loads((path.parent / "summary.json").read_text())["wall_seconds"]
-        init = json.loads((path.parent / "train_config.json").read_text())["train"].get("init")
-    return total
+    if not init:
+        return []
+    path = Path(init)
+    for kind, run, name in (("pretrain", path, "pretrain_config.json"),
+                            ("train", path.parent, "train_config.json")):
+        if (run / name).is_file():
+            config = json.loads((run / name).read_text())
+            summary = (json.loads((run / "summary.json").read_text())
+                       if (run / "summary.json").is_file() else None)
+            stage = Stage(kind, path, config, summary)
+            return (earlier_stages(config) if kind == "train" else []) + [stage]
+    return [Stage("unknown", path)]
+
+
+def chain_seconds(train_config: dict, summary: dict) -> float:
+    """Wall time of a run and of every run it started from."""
+    return summary["wall_seconds"] + sum(s.summary["wall_seconds"]
+                                         for s in earlier_stages(train_config) if s.summary)
 
 
 def domain_folders(folder: Path) -> list[Path]:
@@ -166,18 +186,15 @@ def domain_folders(folder: Path) -> list[Path]:
 
 def data_folders(train_config: dict) -> list[str]:
     """Every data folder behind the run, earliest first: pretraining corpora, earlier stages."""
-    init = train_config["train"].get("init")
-    earlier: list[str] = []
-    if init and (Path(init) / "pretrain_config.json").is_file():
-        earlier = json.loads((Path(init) / "pretrain_config.json").read_text())["data"]
-    elif init and (Path(init).parent / "train_config.json").is_file():
-        earlier = data_folders(json.loads((Path(init).parent / "train_config.json").read_text()))
+    earlier = [folder for stage in earlier_stages(train_config) if stage.config
+               for folder in (stage.config["data"] if stage.kind == "pretrain"
+                              else [stage.config["data"]])]
     return earlier + [train_config["data"]]
 
 
 def is_training_run(train_config: dict) -> bool:
-    init = train_config["train"].get("init")
-    return bool(init) and (Path(init).parent / "train_config.json").is_file()
+    stages = earlier_stages(train_config)
+    return bool(stages) and stages[-1].kind == "train"
 
 
 def data_commands(folder: Path) -> list[str]:
@@ -191,30 +208,28 @@ def data_commands(folder: Path) -> list[str]:
         f"tdu data merge {' '.join(map(str, parts))} --out {folder}"]
 
 
-def init_lines(init: str | None) -> list[str]:
-    """The runs the training started from (--init, recursively), as recorded in their folders:
-    a pretraining run, or a checkpoint of an earlier training run."""
-    if not init:
-        return []
-    path = Path(init)
-    if (path / "pretrain_config.json").is_file():
-        config = json.loads((path / "pretrain_config.json").read_text())
-        summary = path / "summary.json"
-        wall = (f", {json.loads(summary.read_text())['wall_seconds'] / 60:.1f} min"
-                if summary.is_file() else "")
-        return ["Pretraining (the region CNN learns kinds and colours on separate images; "
-                f"{config['pretrain']['steps']} steps{wall}):", "", "```bash",
-                config.get("command") or "(command not recorded)", "```", ""]
-    run = path.parent
-    if (run / "train_config.json").is_file():
-        config = json.loads((run / "train_config.json").read_text())
-        start = read_meta(path)["extra"]
-        return init_lines(config["train"].get("init")) + [
-            f"Training, earlier stage; the next stage starts from its `{path.name}/` checkpoint "
-            f"(step {start['step']}: validation {100 * start['validation']['accuracy']:.2f} %, "
-            f"test {100 * start['test']['accuracy']:.2f} % on that stage's data):", "",
-            "```bash", config.get("command") or "(command not recorded)", "```", ""]
-    return [f"Started from `{init}` (a checkpoint whose run is not recorded here).", ""]
+def init_lines(train_config: dict) -> list[str]:
+    """The runs the training started from (--init, recursively): a pretraining run, or a
+    checkpoint of an earlier training run."""
+    lines: list[str] = []
+    for stage in earlier_stages(train_config):
+        command = ["```bash", (stage.config or {}).get("command") or "(command not recorded)",
+                   "```", ""]
+        if stage.kind == "pretrain":
+            wall = f", {stage.summary['wall_seconds'] / 60:.1f} min" if stage.summary else ""
+            lines += ["Pretraining (the region CNN learns kinds and colours on separate images; "
+                      f"{stage.config['pretrain']['steps']} steps{wall}):", "", *command]
+        elif stage.kind == "train":
+            start = read_meta(stage.init)["extra"]
+            lines += [f"Training, earlier stage; the next stage starts from its "
+                      f"`{stage.init.name}/` checkpoint (step {start['step']}: validation "
+                      f"{100 * start['validation']['accuracy']:.2f} %, test "
+                      f"{100 * start['test']['accuracy']:.2f} % on that stage's data):", "",
+                      *command]
+        else:
+            lines += [f"Started from `{stage.init}` (a checkpoint whose run is not recorded "
+                      "here).", ""]
+    return lines
 
 
 if __name__ == "__main__":
