@@ -16,7 +16,14 @@ from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence
 
 from .config import ModelConfig
-from .model import CONTEXT_TYPE, TEXT_TYPE, Batch, ModelOutput, TargetDependentUniter
+from .model import (
+    CONTEXT_TYPE,
+    TEXT_TYPE,
+    Batch,
+    ModelOutput,
+    TargetDependentUniter,
+    region_features,
+)
 from .region_encoder import build_region_encoder
 
 
@@ -49,7 +56,8 @@ class LateFusion(TargetDependentUniter):
               ) -> tuple[torch.Tensor, torch.Tensor]:
         types = self.token_type.weight
         text = self.text_embedder(batch.input_ids, types[TEXT_TYPE])
-        features = self.region_encoder(batch.regions) if features is None else features
+        features = region_features(self.region_encoder, batch) if features is None \
+            else features
         projected = self.image_embedder.project(features, batch.region_loc)
         context = self.image_embedder(projected[batch.context_index], types[CONTEXT_TYPE])
         return (torch.cat([text, context], dim=1),
@@ -57,7 +65,7 @@ class LateFusion(TargetDependentUniter):
 
     def forward(self, batch: Batch, output_attentions: bool = False,
                 output_hidden: bool = False) -> ModelOutput:
-        features = self.region_encoder(batch.regions)
+        features = region_features(self.region_encoder, batch)
         x, key_mask, attentions = self.encode(batch, features, output_attentions)
         pooled = torch.tanh(self.pooler(x[:, 0]))
         target = self.target_branch(torch.cat([features[batch.target_index],
@@ -103,7 +111,7 @@ class MTCM(nn.Module):
                                       enforce_sorted=False)
         _, (h_n, _) = self.lstm(packed)                      # [layers * 2, B, h/2]
         language = self.linguistic(h_n.transpose(0, 1).flatten(1))
-        features = self.region_encoder(batch.regions)
+        features = region_features(self.region_encoder, batch)
         loc = batch.region_loc
         box = loc[batch.target_index, :4] + self.surround * loc.new_tensor([-1, -1, 1, 1])
         centres = (loc[:, :2] + loc[:, 2:4])[batch.context_index] / 2   # [B, N, 2]

@@ -20,11 +20,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--methods", default=",".join(d.methods),
                    help=f"subset of {', '.join(METHODS)}")
     p.add_argument("--steps", type=int, default=d.steps)
+    p.add_argument("--batch-size", type=int, default=d.batch_size)
+    p.add_argument("--lr", type=float, default=d.lr)
     p.add_argument("--pretrain-steps", type=int, default=d.pretrain_steps)
+    p.add_argument("--detector-steps", type=int, default=d.detector_steps)
+    p.add_argument("--domain-detector-steps", type=int, default=d.domain_detector_steps)
     p.add_argument("--eval-every", type=int, default=d.eval_every)
     p.add_argument("--data-root", type=Path, default=d.data_root)
     p.add_argument("--out", type=Path, default=d.out)
     p.add_argument("--report", type=Path, default=d.report)
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch threads (1 per process when two domains run side by side)")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -33,9 +39,14 @@ def run(args: argparse.Namespace) -> int:
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise SystemExit(f"unknown method(s) {unknown}; choose from {', '.join(METHODS)}")
+    if args.threads:
+        import torch
+        torch.set_num_threads(args.threads)
     cfg = replace(ExperimentConfig(), domains=tuple(args.domains.split(",")), seeds=args.seeds,
                   config=args.config, methods=methods, steps=args.steps,
-                  pretrain_steps=args.pretrain_steps, eval_every=args.eval_every,
+                  batch_size=args.batch_size, lr=args.lr, pretrain_steps=args.pretrain_steps,
+                  detector_steps=args.detector_steps,
+                  domain_detector_steps=args.domain_detector_steps, eval_every=args.eval_every,
                   data_root=args.data_root, out=args.out, report=args.report)
     command = "tdu " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     print(f"wrote {run_table2(cfg, command, progress=not args.no_progress)}")

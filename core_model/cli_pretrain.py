@@ -32,6 +32,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data-seed", type=int, default=d.data_seed)
     p.add_argument("--precision", choices=["bf16", "fp32"], default=d.precision)
     p.add_argument("--save-every", type=int, default=d.save_every)
+    p.add_argument("--init", default=None, help="run or checkpoint to start from")
+    p.add_argument("--freeze-region-encoder", action="store_true",
+                   help="keep the region CNN fixed (e.g. a detector from an earlier run)")
     p.add_argument("--resume", action="store_true")
     p.add_argument("--stop-at", type=int, default=None)
     p.add_argument("--threads", type=int, default=None, help="torch threads")
@@ -57,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
                          warmup=args.warmup, mix=parse_mix(args.mix),
                          itm_hard_negatives=args.itm_hard_negatives, ot_weight=args.ot_weight,
                          seed=args.seed, data_seed=args.data_seed, precision=args.precision,
-                         save_every=args.save_every)
+                         save_every=args.save_every, init=args.init,
+                         freeze_region_encoder=args.freeze_region_encoder)
     summary = pretrain(args.data, args.out, model_config, cfg, resume=args.resume,
                        progress=not args.no_progress, stop_at=args.stop_at,
                        command="tdu " + shlex.join(sys.argv[1:]))

@@ -60,6 +60,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="share of each image's regions given as context (0.5: ablation iii)")
     p.add_argument("--features", default=None, help="folder of per-image .npz region features")
     p.add_argument("--init", default=None, help="pretraining run or checkpoint to start from")
+    p.add_argument("--region-encoder", default=None, metavar="RUN",
+                   help="take the region CNN from this run or checkpoint (e.g. a detector "
+                        "trained with `tdu pretrain --mix rac:1` on this domain)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
     p.add_argument("--stop-at", type=int, default=None,
                    help="leave after this step, resumable with --resume")
@@ -83,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
                       freeze_region_encoder=args.freeze_region_encoder, per_image=args.per_image,
                       sizes=parse_sizes(args.sizes), data_seed=args.data_seed,
                       context_fraction=args.context_fraction,
-                      features_dir=args.features, init=args.init)
+                      features_dir=args.features, init=args.init,
+                      region_encoder_init=args.region_encoder)
     if args.seeds == 1:
         summary = train(args.data, args.out, model_config, cfg, resume=args.resume,
                         progress=not args.no_progress, stop_at=args.stop_at,

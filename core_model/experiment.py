@@ -8,6 +8,7 @@ summaries and from evaluating the saved checkpoints; nothing is typed by hand.
 from __future__ import annotations
 
 import json
+import os
 import platform
 import time
 from dataclasses import dataclass, field
@@ -28,14 +29,15 @@ class Method:
     label: str
     model: dict = field(default_factory=dict)   # model config overrides
     train: dict = field(default_factory=dict)   # TrainConfig overrides
-    pretrained: bool = True
+    pretrained: bool = True        # the transformer starts from the UNITER-style pretraining
+    domain_detector: bool = True   # the region CNN was fine-tuned on this domain's train split
 
 
 METHODS: dict[str, Method] = {
     "mtcm": Method("Baseline (MTCM approximation on tdu's region features)",
                    model={"architecture": "mtcm"}, pretrained=False),
-    "frozen": Method("(i) Ours, region encoder frozen (pretrained, not fine-tuned)",
-                     train={"freeze_region_encoder": True}),
+    "generic-detector": Method("(i) Ours, region CNN not fine-tuned on this domain",
+                               domain_detector=False),
     "late-fusion": Method("(ii) Ours, late fusion (not pretrained)",
                           model={"architecture": "late-fusion"}, pretrained=False),
     "half-context": Method("(iii) Ours, half the context regions",
@@ -48,7 +50,7 @@ METHODS: dict[str, Method] = {
 @dataclass
 class ExperimentConfig:
     domains: tuple[str, ...] = ("tabletop", "room")
-    seeds: int = 3
+    seeds: int = 2
     config: str = "demo"
     methods: tuple[str, ...] = tuple(METHODS)
     data_root: Path = Path("data/table2")
@@ -60,11 +62,13 @@ class ExperimentConfig:
     sizes: dict[str, dict[str, int]] = field(default_factory=lambda: {
         "tabletop": {"train": 20_000, "validation": 710, "test": 612},
         "room": {"train": 2_048, "validation": 210, "test": 232}})
-    steps: int = 2_500
+    steps: int = 1_500
     batch_size: int = 32
     lr: float = 5e-4
     eval_every: int = 500
-    pretrain_steps: int = 3_000
+    detector_steps: int = 800         # the generic detector, on the pretraining corpus
+    domain_detector_steps: int = 300  # its fine-tuning on one domain's train split
+    pretrain_steps: int = 1_500
     workers: int = 2
 
 
@@ -75,22 +79,43 @@ def ensure_data(path: Path, domain: str, images: int, seed: int, workers: int) -
     return path
 
 
+def ensure_pretrained(out: Path, roots: list[Path], config: str, cfg: PretrainConfig,
+                      progress: bool) -> dict:
+    """One pretraining stage, skipped once done and resumed when interrupted."""
+    if not (out / "summary.json").is_file():
+        pretrain(roots, out, make_config(config), cfg, resume=(out / "latest.pt").is_file(),
+                 progress=progress)
+    return json.loads((out / "summary.json").read_text())
+
+
 def run_table2(cfg: ExperimentConfig, command: str, progress: bool = True) -> Path:
+    """The paper's pipeline in tdu's terms: a generic detector (the region CNN trained to name
+    kinds and colours, RAC, on scenes other than the benchmark's), UNITER-style pretraining of the
+    transformer on its fixed features, the detector fine-tuned on each domain's train split, and
+    fine-tuning of every method on fixed (cached) region features, as UNITER reads Faster
+    R-CNN's."""
     start = time.time()
     data = {d: ensure_data(cfg.data_root / d, d, cfg.images[d], 0, cfg.workers)
             for d in cfg.domains}
-    # The pretraining corpus: other scenes (other seeds), both domains mixed, train splits only.
-    corpus = [ensure_data(cfg.data_root / f"{d}-pretrain", d, cfg.pretrain_images[d], 1000 + i,
-                          cfg.workers) for i, d in enumerate(cfg.domains)]
-    model_config = make_config(cfg.config)
-    pre = cfg.out / "pretrain"
-    if not (pre / "done.json").is_file():
-        summary = pretrain(corpus, pre, model_config,
-                           PretrainConfig(steps=cfg.pretrain_steps, batch_size=cfg.batch_size),
-                           resume=(pre / "latest.pt").is_file(), progress=progress)
-        (pre / "done.json").write_text(json.dumps(summary))
+    # Every domain's pretraining scenes, whichever domains this invocation fine-tunes, so that
+    # one process per domain shares the same detector and pretraining.
+    corpus = [ensure_data(cfg.data_root / f"{d}-pretrain", d, n, 1000 + i, cfg.workers)
+              for i, (d, n) in enumerate(cfg.pretrain_images.items())]
+    detector, pre = cfg.out / "detector", cfg.out / "pretrain"
+    stages = {"generic detector": ensure_pretrained(detector, corpus, cfg.config, PretrainConfig(
+        steps=cfg.detector_steps, batch_size=cfg.batch_size, lr=1e-3, mix={"rac": 1}),
+        progress)}
+    stages["pretraining"] = ensure_pretrained(pre, corpus, cfg.config, PretrainConfig(
+        steps=cfg.pretrain_steps, batch_size=cfg.batch_size,
+        mix={"itm": 2, "mlm": 2, "mrfr": 1, "mrc": 1}, init=str(detector),
+        freeze_region_encoder=True), progress)
     summaries: dict[tuple[str, str], list[dict]] = {}
     for domain in cfg.domains:
+        domain_detector = cfg.out / domain / "detector"
+        stages[f"{domain} detector"] = ensure_pretrained(
+            domain_detector, [data[domain]], cfg.config, PretrainConfig(
+                steps=cfg.domain_detector_steps, batch_size=cfg.batch_size, lr=5e-4,
+                mix={"rac": 1}, init=str(detector)), progress)
         for key in cfg.methods:
             method = METHODS[key]
             for seed in range(cfg.seeds):
@@ -101,13 +126,15 @@ def run_table2(cfg: ExperimentConfig, command: str, progress: bool = True) -> Pa
                     train_cfg = TrainConfig(
                         steps=cfg.steps, batch_size=cfg.batch_size, lr=cfg.lr, seed=seed,
                         eval_every=cfg.eval_every, sizes=dict(cfg.sizes[domain]),
-                        init=str(pre) if method.pretrained else None, **method.train)
+                        freeze_region_encoder=True,
+                        init=str(pre) if method.pretrained else None,
+                        region_encoder_init=str(domain_detector if method.domain_detector
+                                                else detector), **method.train)
                     summary = train(data[domain], run, make_config(cfg.config, **method.model),
                                     train_cfg, resume=(run / "latest" / STATE_FILE).is_file(),
                                     progress=progress)
                 summaries.setdefault((domain, key), []).append(summary)
-    report = write_report(cfg, summaries, data, command, time.time() - start)
-    return report
+    return write_report(cfg, summaries, stages, data, command, time.time() - start)
 
 
 def mean_std(values: list[float]) -> str:
@@ -115,18 +142,46 @@ def mean_std(values: list[float]) -> str:
     return f"{a.mean():.1f} ± {a.std(ddof=1) if len(a) > 1 else 0.0:.1f}"
 
 
-def write_report(cfg: ExperimentConfig, summaries: dict, data: dict[str, Path], command: str,
-                 seconds: float) -> Path:
+def verdict(full: list[float], other: list[float]) -> str:
+    """yes / no when the means differ by more than two standard errors, else too close."""
+    a, b = np.asarray(full, float), np.asarray(other, float)
+    if len(a) < 2 or len(b) < 2:
+        return "yes" if a.mean() > b.mean() else "no"
+    se = np.sqrt(a.var(ddof=1) / len(a) + b.var(ddof=1) / len(b))
+    if abs(a.mean() - b.mean()) <= 2 * se:
+        return "too close to call (within two standard errors over the seeds)"
+    return "yes" if a.mean() > b.mean() else "no"
+
+
+def write_report(cfg: ExperimentConfig, summaries: dict, stages: dict[str, dict],
+                 data: dict[str, Path], command: str, seconds: float) -> Path:
     domains = list(cfg.domains)
+    compute = sum(s["wall_seconds"] for s in stages.values()) + sum(
+        s["wall_seconds"] for runs in summaries.values() for s in runs)
     lines = ["## Table II and Table IV on tdu's generated benchmark", "",
-             f"Produced by `{command}` on {platform.machine()} with "
-             f"{cfg.seeds} seeds per cell; this run took {seconds / 3600:.2f} h of wall time "
-             f"(runs already finished by an earlier invocation are read, not retrained).", "",
-             f"Configuration `{cfg.config}`, {cfg.steps} steps of batch {cfg.batch_size}, "
-             f"lr {cfg.lr:g}, evaluation every {cfg.eval_every} steps; the test accuracy is the "
-             f"one at the best validation accuracy (the paper's protocol). Pretraining: "
-             f"{cfg.pretrain_steps} steps on separately generated scenes of "
-             f"{', '.join(domains)} (train splits only).", "",
+             f"Produced by `{command}` on {platform.machine()} ({os.cpu_count()} cores), "
+             f"{cfg.seeds} seeds per cell. Every stage and run together took "
+             f"{compute / 3600:.2f} h of compute (the sum of their wall times; two run side by "
+             f"side on this machine, one per domain); this invocation took "
+             f"{seconds / 3600:.2f} h, reading the runs an earlier one finished.", "",
+             "The pipeline, in the paper's terms:", "",
+             f"1. *Detector*: the region CNN learns object kinds and colours (RAC) on separately "
+             f"generated scenes of {', '.join(cfg.pretrain_images)}, {cfg.detector_steps} steps "
+             f"({stages['generic detector']['wall_seconds'] / 60:.1f} min).",
+             f"2. *Pretraining*: MLM, MRFR, MRC and ITM with OT on that detector's fixed "
+             f"features, the same scenes, {cfg.pretrain_steps} steps "
+             f"({stages['pretraining']['wall_seconds'] / 60:.1f} min).",
+             f"3. *Detector fine-tuning on each dataset*: RAC again on the domain's train split, "
+             f"{cfg.domain_detector_steps} steps; method (i) skips it.",
+             f"4. *Fine-tuning*: configuration `{cfg.config}`, {cfg.steps} steps of batch "
+             f"{cfg.batch_size}, lr {cfg.lr:g}, region features fixed and cached (UNITER reads "
+             f"Faster R-CNN features the same way), evaluation every {cfg.eval_every} steps; "
+             f"the test accuracy is the one at the best validation accuracy (the paper's "
+             f"protocol). Methods marked *not pretrained* start from all-MiniLM-L6-v2's word "
+             f"embeddings only.", "",
+             "Splits (samples): " + "; ".join(
+                 f"{d} " + ", ".join(f"{k} {v}" for k, v in summaries[(d, cfg.methods[0])][0]
+                                     ["sizes"].items()) for d in domains) + ".", "",
              "### Table II: test accuracy [%], mean ± std over seeds", "",
              "| Method | " + " | ".join(domains) + " |",
              "|---|" + "---|" * len(domains)]
@@ -135,16 +190,17 @@ def write_report(cfg: ExperimentConfig, summaries: dict, data: dict[str, Path], 
         lines.append(f"| {METHODS[key].label} | " + " | ".join(cells) + " |")
     lines += ["", "### Does each comparison go the paper's way?", ""]
     for d in domains:
-        full = np.mean([s["test_accuracy"] for s in summaries[(d, "full")]]) \
-            if (d, "full") in summaries else None
+        if (d, "full") not in summaries:
+            continue
+        full = [s["test_accuracy"] for s in summaries[(d, "full")]]
         for key in cfg.methods:
-            if key == "full" or full is None:
+            if key == "full":
                 continue
-            other = np.mean([s["test_accuracy"] for s in summaries[(d, key)]])
-            verdict = "yes" if full > other else "no"
-            lines.append(f"- {d}: full model {100 * full:.1f} vs {METHODS[key].label} "
-                         f"{100 * other:.1f} (difference {100 * (full - other):+.1f} points): "
-                         f"{verdict}")
+            other = [s["test_accuracy"] for s in summaries[(d, key)]]
+            lines.append(f"- {d}: full model {100 * np.mean(full):.1f} vs {METHODS[key].label} "
+                         f"{100 * np.mean(other):.1f} (difference "
+                         f"{100 * (np.mean(full) - np.mean(other)):+.1f} points): "
+                         f"{verdict(full, other)}")
     lines += ["", "### Table IV: confusion matrix of the full model (seed 0, test split)", "",
               "| | " + " | ".join(domains) + " |", "|---|" + "---|" * len(domains)]
     for cell in ("tp", "tn", "fp", "fn"):

@@ -148,6 +148,11 @@ class TransformerLayer(nn.Module):
         return x, probs
 
 
+def region_features(encoder: nn.Module, batch: Batch) -> torch.Tensor:
+    """[R, D]: the encoder's output, or the batch's own when the dataset cached it."""
+    return batch.regions if batch.regions_encoded else encoder(batch.regions)
+
+
 class TargetDependentUniter(nn.Module):
     def __init__(self, config: ModelConfig):
         super().__init__()
@@ -190,8 +195,7 @@ class TargetDependentUniter(nn.Module):
         types = self.token_type.weight
         text = self.text_embedder(batch.input_ids, types[TEXT_TYPE])
         if features is None:
-            features = (batch.regions if batch.regions_encoded
-                        else self.region_encoder(batch.regions))
+            features = region_features(self.region_encoder, batch)
         context_projected = self.image_embedder.project(features, batch.region_loc)
         target_embedder = self.separate_target_embedder or self.image_embedder
         target_projected = (context_projected if self.separate_target_embedder is None

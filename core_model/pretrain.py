@@ -60,6 +60,8 @@ class PretrainConfig:
     precision: str = "bf16"
     log_every: int = 50
     save_every: int = 1_000
+    init: str | None = None               # a run or checkpoint to start from (e.g. a detector)
+    freeze_region_encoder: bool = False   # pretrain the transformer on fixed region features
 
 
 @dataclass
@@ -303,7 +305,7 @@ def task_loss(model: Pretrainer, corpus: PretrainCorpus, task: str, chosen: list
 def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig,
              cfg: PretrainConfig, *, resume: bool = False, progress: bool = True,
              stop_at: int | None = None, command: str | None = None) -> dict:
-    from .train import learning_rate, make_optimizer
+    from .train import init_from, learning_rate, make_optimizer
     started = time.time()
     out = Path(out)
     state_path = out / "latest.pt"
@@ -312,8 +314,14 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
     tokenizer = InstructionTokenizer(max_len=model_config.max_text_len)
     torch.manual_seed(cfg.seed)
     corpus = PretrainCorpus(roots, model_config, tokenizer, seed=cfg.data_seed, progress=progress)
+    if cfg.freeze_region_encoder and cfg.mix.get("rac", 0) > 0:
+        raise ValueError("region attribute classification (rac) trains the region encoder; "
+                         "drop it from --mix or do not freeze the encoder")
     backbone = TargetDependentUniter(model_config)
     apply_text_init(backbone, tokenizer)
+    if cfg.init:
+        init_from(backbone, cfg.init, tokenizer)
+    backbone.region_encoder.requires_grad_(not cfg.freeze_region_encoder)
     model = Pretrainer(backbone, len(corpus.kinds), len(corpus.colours))
     optimizer = make_optimizer(model, cfg)
     step, wall = 0, 0.0

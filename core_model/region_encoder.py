@@ -1,7 +1,8 @@
 """Region features behind one interface: a CNN over each region's crop, or precomputed vectors.
 
-The CNN is the stand-in for the paper's Faster R-CNN: it trains end-to-end with the transformer
-(the paper's largest single gain, Table II (i)) or stays frozen.
+The CNN is the stand-in for the paper's Faster R-CNN: trained first as a detector that names
+kinds and colours (`tdu pretrain --mix rac:1`), then frozen under the transformer, the way UNITER
+reads precomputed Faster R-CNN features; or trained end to end with it.
 """
 
 from __future__ import annotations

@@ -57,6 +57,8 @@ class TrainConfig:
     data_seed: int = 0
     features_dir: str | None = None
     init: str | None = None       # a pretraining run or checkpoint to start from
+    region_encoder_init: str | None = None  # a run or checkpoint whose region CNN replaces
+    #                                         the one from init (a detector trained on this domain)
 
 
 def learning_rate(step: int, cfg: TrainConfig) -> float:
@@ -121,15 +123,35 @@ def initial_model(model_config: ModelConfig, cfg: TrainConfig,
         init_from(model, cfg.init, tokenizer)
     else:
         apply_text_init(model, tokenizer)
+    if cfg.region_encoder_init:
+        region_encoder_from(model, cfg.region_encoder_init)
     return model
+
+
+def checkpoint_folder(path: str | Path) -> Path:
+    """A checkpoint folder, or a pretraining run whose backbone/ is one."""
+    path = Path(path)
+    return path / "backbone" if (path / "backbone" / "config.json").is_file() else path
+
+
+def region_encoder_from(model: TargetDependentUniter, path: str | Path) -> None:
+    """Take only the region CNN of another run, the way the paper swaps in a Faster R-CNN
+    fine-tuned on each dataset under a transformer pretrained on generic features."""
+    folder = checkpoint_folder(path)
+    source, _, _ = load_checkpoint(folder)
+    keys = ("region_features", "cnn_channels", "feature_dim", "crop_size")
+    differ = [k for k in keys if source.config.to_dict().get(k) != model.config.to_dict().get(k)]
+    if differ:
+        raise CheckpointError(f"the region encoder in {folder} does not fit the model being "
+                              f"trained: {', '.join(differ)} differ")
+    model.region_encoder.load_state_dict(source.region_encoder.state_dict())
 
 
 def init_from(model: TargetDependentUniter, path: str | Path,
               tokenizer: InstructionTokenizer) -> None:
     """Start from a checkpoint, or from a pretraining run's backbone/ checkpoint (its ITM head
     initialises the classifier: same shape, same meaning). The configs must agree."""
-    path = Path(path)
-    folder = path / "backbone" if (path / "backbone" / "config.json").is_file() else path
+    folder = checkpoint_folder(path)
     source, source_tokenizer, _ = load_checkpoint(folder)
     differ = {k: (v, model.config.to_dict()[k]) for k, v in source.config.to_dict().items()
               if k not in ("dropout", "attention_dropout") and model.config.to_dict()[k] != v}

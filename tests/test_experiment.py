@@ -20,7 +20,8 @@ def test_table2_runs_every_method_and_writes_the_report(tmp_path, monkeypatch):
     report = tmp_path / "results.md"
     report.write_text("# Results\n\nkept by hand\n")
     cfg = replace(ExperimentConfig(), domains=("room",), seeds=2, steps=4, eval_every=4,
-                  batch_size=8, pretrain_steps=3, data_root=tmp_path / "data",
+                  batch_size=8, pretrain_steps=3, detector_steps=3,
+                  domain_detector_steps=2, data_root=tmp_path / "data",
                   out=tmp_path / "runs", report=report, images={"room": 16},
                   pretrain_images={"room": 6},
                   sizes={"room": {"train": 40, "validation": 16, "test": 16}}, workers=1)

@@ -103,3 +103,38 @@ def test_fine_tuning_starts_from_the_pretrained_backbone(corpus, tmp_path):
     assert torch.equal(model.classifier.weight, backbone.classifier.weight)  # the ITM head
     with pytest.raises(FileExistsError, match="--resume"):
         pretrain([corpus], tmp_path / "pre", make_config("demo", **MICRO), cfg, progress=False)
+
+
+def test_pretraining_on_a_fixed_detector_keeps_its_cnn(corpus, tmp_path):
+    """The paper's order: a detector first (RAC trains the CNN), then the transformer is
+    pretrained on its fixed features, and fine-tuning can swap in another run's CNN."""
+    from core_model.checkpoint import load_checkpoint
+    from core_model.tokenizer import InstructionTokenizer
+    config = make_config("demo", **MICRO)
+    pretrain([corpus], tmp_path / "detector", config,
+             PretrainConfig(steps=6, batch_size=8, lr=1e-2, precision="fp32", mix={"rac": 1},
+                            save_every=6), progress=False)
+    detector, _, _ = load_checkpoint(tmp_path / "detector" / "backbone")
+    pretrain([corpus], tmp_path / "pre", config,
+             PretrainConfig(steps=6, batch_size=8, precision="fp32", mix={"itm": 1, "mlm": 1},
+                            init=str(tmp_path / "detector"), freeze_region_encoder=True,
+                            save_every=6), progress=False)
+    pre, _, _ = load_checkpoint(tmp_path / "pre" / "backbone")
+    for a, b in zip(detector.region_encoder.parameters(), pre.region_encoder.parameters(),
+                    strict=True):
+        assert torch.equal(a, b)
+    assert not torch.equal(detector.classifier.weight, pre.classifier.weight)
+    with pytest.raises(ValueError, match="rac"):
+        pretrain([corpus], tmp_path / "bad", config,
+                 PretrainConfig(steps=2, mix={"rac": 1}, freeze_region_encoder=True),
+                 progress=False)
+
+    fresh = initial_model(config, TrainConfig(init=str(tmp_path / "pre"), seed=3,
+                                              region_encoder_init=str(tmp_path / "detector")),
+                          InstructionTokenizer())
+    assert torch.equal(fresh.region_encoder.out.weight, detector.region_encoder.out.weight)
+    assert torch.equal(fresh.classifier.weight, pre.classifier.weight)
+    with pytest.raises(Exception, match="region encoder .* does not fit.*cnn_channels"):
+        initial_model(make_config("demo", **{**MICRO, "cnn_channels": [8, 8]}),
+                      TrainConfig(region_encoder_init=str(tmp_path / "detector")),
+                      InstructionTokenizer())
