@@ -302,6 +302,19 @@ def task_loss(model: Pretrainer, corpus: PretrainCorpus, task: str, chosen: list
                     reduction="batchmean")
 
 
+def heads_from(model: Pretrainer, run: Path) -> None:
+    """Continue the task heads too when starting from a pretraining run: a detector fine-tuned
+    on another corpus keeps its kind and colour classifiers instead of random ones, whose
+    gradients would first scramble the CNN they sit on."""
+    if not (run / "latest.pt").is_file():
+        return
+    trained = torch.load(run / "latest.pt", weights_only=False)["model"]
+    own = model.state_dict()
+    heads = {k: v for k, v in trained.items()
+             if k.startswith("heads.") and k in own and own[k].shape == v.shape}
+    model.load_state_dict(heads, strict=False)
+
+
 def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig,
              cfg: PretrainConfig, *, resume: bool = False, progress: bool = True,
              stop_at: int | None = None, command: str | None = None) -> dict:
@@ -323,6 +336,8 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
         init_from(backbone, cfg.init, tokenizer)
     backbone.region_encoder.requires_grad_(not cfg.freeze_region_encoder)
     model = Pretrainer(backbone, len(corpus.kinds), len(corpus.colours))
+    if cfg.init:
+        heads_from(model, Path(cfg.init))
     optimizer = make_optimizer(model, cfg)
     step, wall = 0, 0.0
     if resume:

@@ -111,10 +111,17 @@ def test_pretraining_on_a_fixed_detector_keeps_its_cnn(corpus, tmp_path):
     from core_model.checkpoint import load_checkpoint
     from core_model.tokenizer import InstructionTokenizer
     config = make_config("demo", **MICRO)
-    pretrain([corpus], tmp_path / "detector", config,
-             PretrainConfig(steps=6, batch_size=8, lr=1e-2, precision="fp32", mix={"rac": 1},
-                            save_every=6), progress=False)
+    def rac_losses(out, steps, **kw):
+        pretrain([corpus], out, config, PretrainConfig(
+            steps=steps, batch_size=8, lr=1e-2, precision="fp32", mix={"rac": 1}, log_every=1,
+            save_every=steps, **kw), progress=False)
+        return [json.loads(line)["loss_rac"] for line in (out / "metrics.jsonl").open()]
+
+    fresh_losses = rac_losses(tmp_path / "detector", 12)
     detector, _, _ = load_checkpoint(tmp_path / "detector" / "backbone")
+    # continuing it on another corpus keeps its kind/colour heads, not just the CNN
+    continued = rac_losses(tmp_path / "domain-detector", 1, init=str(tmp_path / "detector"))
+    assert continued[0] < 0.8 * fresh_losses[0], (continued, fresh_losses)
     pretrain([corpus], tmp_path / "pre", config,
              PretrainConfig(steps=6, batch_size=8, precision="fp32", mix={"itm": 1, "mlm": 1},
                             init=str(tmp_path / "detector"), freeze_region_encoder=True,
