@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .checkpoint import load_checkpoint
-from .dataset import MLUFIDataset
+from .dataset import split_for_checkpoint
 from .evaluate import (
     accuracy_by_candidate,
     accuracy_by_kind,
@@ -38,12 +38,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     model, tokenizer, meta = load_checkpoint(args.checkpoint)
-    train_cfg = meta.get("extra", {}).get("train_config", {})
-    seed = args.data_seed if args.data_seed is not None else train_cfg.get("data_seed", 0)
-    size = None if args.size == "all" else args.size
-    dataset = MLUFIDataset(args.data, args.split, model.config, tokenizer, size=size, seed=seed,
-                           features_dir=args.features or train_cfg.get("features_dir"),
-                           context_fraction=train_cfg.get("context_fraction", 1.0))
+    dataset = split_for_checkpoint(args.data, args.split, model.config, tokenizer, meta,
+                                   size=None if args.size == "all" else args.size,
+                                   data_seed=args.data_seed, features=args.features)
     probs = predict(model, dataset)
     labels = np.array([s.label for s in dataset.samples])
     metrics = confusion(labels, probs > 0.5)

@@ -226,3 +226,18 @@ def training_order(dataset: MLUFIDataset, batch_size: int, epoch: int, seed: int
         chunks += [idx[k:k + per_image] for k in range(0, len(idx), per_image)]
     order = [i for c in rng.permutation(len(chunks)) for i in chunks[c]]
     return [order[k:k + batch_size] for k in range(0, len(order) - batch_size + 1, batch_size)]
+
+
+def split_for_checkpoint(data: str | Path, split: str, config: ModelConfig,
+                         tokenizer: InstructionTokenizer, meta: dict, *,
+                         size: int | str | None = "paper", data_seed: int | None = None,
+                         features: str | Path | None = None,
+                         progress: bool = True) -> MLUFIDataset:
+    """The split as the checkpoint was trained on it: its data seed, features folder and
+    context fraction, unless given."""
+    train_cfg = meta.get("extra", {}).get("train_config", {})
+    seed = data_seed if data_seed is not None else train_cfg.get("data_seed", 0)
+    return MLUFIDataset(data, split, config, tokenizer, size=size, seed=seed,
+                        features_dir=features or train_cfg.get("features_dir"),
+                        context_fraction=train_cfg.get("context_fraction", 1.0),
+                        progress=progress)

@@ -18,7 +18,7 @@ import numpy as np
 
 from .checkpoint import load_checkpoint
 from .config import make_config
-from .dataset import MLUFIDataset
+from .dataset import split_for_checkpoint
 from .evaluate import accuracy_by_kind, predict
 from .pretrain import PretrainConfig, pretrain
 from .train import STATE_FILE, TrainConfig, train
@@ -142,6 +142,19 @@ def mean_std(values: list[float]) -> str:
     return f"{a.mean():.1f} ± {a.std(ddof=1) if len(a) > 1 else 0.0:.1f}"
 
 
+def kind_accuracy(cfg: ExperimentConfig, domain: str, key: str, data: Path) -> dict[str, dict]:
+    """Test accuracy by instruction kind of one method's best checkpoints, mean over seeds;
+    each evaluated with the context it was trained with."""
+    runs = []
+    for seed in range(cfg.seeds):
+        model, tokenizer, meta = load_checkpoint(cfg.out / domain / key / f"seed{seed}" / "best")
+        ds = split_for_checkpoint(data, "test", model.config, tokenizer, meta,
+                                  size=cfg.sizes[domain]["test"], progress=False)
+        runs.append(accuracy_by_kind(ds.samples, predict(model, ds)))
+    return {g: {"n": runs[0][g]["n"],
+                "accuracy": float(np.mean([r[g]["accuracy"] for r in runs]))} for g in runs[0]}
+
+
 def verdict(full: list[float], other: list[float]) -> str:
     """yes / no when the means differ by more than two standard errors, else too close."""
     a, b = np.asarray(full, float), np.asarray(other, float)
@@ -206,15 +219,19 @@ def write_report(cfg: ExperimentConfig, summaries: dict, stages: dict[str, dict]
     for cell in ("tp", "tn", "fp", "fn"):
         lines.append(f"| {cell.upper()} | " + " | ".join(
             str(summaries[(d, "full")][0]["test_confusion"][cell]) for d in domains) + " |")
-    lines += ["", "### Full model (seed 0): test accuracy by instruction kind", ""]
+    lines += ["", "### Test accuracy [%] by instruction kind, mean over seeds", "",
+              "Where a comparison above is too close to call, these rows show whether the "
+              "instructions the ablated part should matter for (relations and locations for "
+              "context, attributes for the detector) are where the methods differ.", ""]
     for d in domains:
-        model, tokenizer, meta = load_checkpoint(cfg.out / d / "full" / "seed0" / "best")
-        ds = MLUFIDataset(data[d], "test", model.config, tokenizer,
-                          size=cfg.sizes[d]["test"], progress=False)
-        by_kind = accuracy_by_kind(ds.samples, predict(model, ds))
-        lines += [f"**{d}**", "", "| instructions | n | accuracy [%] |", "|---|---|---|"]
-        for group, m in sorted(by_kind.items(), key=lambda kv: (kv[0] != "all", kv[0])):
-            lines.append(f"| {group} | {m['n']} | {100 * m['accuracy']:.1f} |")
+        by_kind = {key: kind_accuracy(cfg, d, key, data[d]) for key in cfg.methods}
+        groups = sorted(by_kind[cfg.methods[0]], key=lambda g: (g != "all", g))
+        lines += [f"**{d}**", "", "| instructions | n | " + " | ".join(cfg.methods) + " |",
+                  "|---|---|" + "---|" * len(cfg.methods)]
+        for g in groups:
+            n = by_kind[cfg.methods[0]][g]["n"]
+            lines.append(f"| {g} | {n} | " + " | ".join(
+                f"{100 * by_kind[k][g]['accuracy']:.1f}" for k in cfg.methods) + " |")
         lines.append("")
     cfg.report.parent.mkdir(parents=True, exist_ok=True)
     start, end = "<!-- table2:start -->", "<!-- table2:end -->"

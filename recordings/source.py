@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core_model.dataset import MLUFIDataset
+from core_model.dataset import MLUFIDataset, split_for_checkpoint
 from core_model.evaluate import predict, prediction_records, read_predictions
 from core_model.scene import Scene, load_image
 from core_model.scorer import Scorer
@@ -37,14 +37,10 @@ class Case:
 def open_split(scorer: Scorer, data: str | Path, split: str, *, size: int | str | None = "paper",
                data_seed: int | None = None, features: str | Path | None = None,
                progress: bool = True) -> MLUFIDataset:
-    """The split as `tdu eval` builds it for this checkpoint (its data seed, features folder
-    and context fraction unless given)."""
-    train_cfg = scorer.meta.get("extra", {}).get("train_config", {})
-    seed = data_seed if data_seed is not None else train_cfg.get("data_seed", 0)
-    return MLUFIDataset(data, split, scorer.config, scorer.tokenizer, size=size, seed=seed,
-                        features_dir=features or train_cfg.get("features_dir"),
-                        context_fraction=train_cfg.get("context_fraction", 1.0),
-                        progress=progress)
+    """The split as `tdu eval` builds it for this checkpoint."""
+    return split_for_checkpoint(data, split, scorer.config, scorer.tokenizer, scorer.meta,
+                                size=size, data_seed=data_seed, features=features,
+                                progress=progress)
 
 
 def compute_predictions(scorer: Scorer, dataset: MLUFIDataset, checkpoint: str | Path
