@@ -20,7 +20,7 @@ from .checkpoint import load_checkpoint
 from .config import make_config
 from .dataset import split_for_checkpoint
 from .evaluate import accuracy_by_kind, predict
-from .pretrain import PretrainConfig, pretrain
+from .pretrain import PretrainConfig, detector_accuracy, pretrain
 from .train import STATE_FILE, TrainConfig, train
 
 
@@ -214,6 +214,16 @@ def write_report(cfg: ExperimentConfig, summaries: dict, stages: dict[str, dict]
                          f"{100 * np.mean(other):.1f} (difference "
                          f"{100 * (np.mean(full) - np.mean(other)):+.1f} points): "
                          f"{verdict(full, other)}")
+    lines += ["", "### The detector on each domain's test images", "",
+              "Kind and colour accuracy of the region CNN's RAC heads on test-split regions that "
+              "mostly cover one object (soft label >= 0.5): what method (i) changes.", "",
+              "| domain | detector | regions | kind [%] | colour [%] |", "|---|---|---|---|---|"]
+    for d in domains:
+        for name, run in (("generic (method i)", cfg.out / "detector"),
+                          ("fine-tuned on this domain", cfg.out / d / "detector")):
+            a = detector_accuracy(run, data[d])
+            lines.append(f"| {d} | {name} | {a['regions']} | {100 * a['kind']:.1f} | "
+                         f"{100 * a['colour']:.1f} |")
     lines += ["", "### Table IV: confusion matrix of the full model (seed 0, test split)", "",
               "| | " + " | ".join(domains) + " |", "|---|" + "---|" * len(domains)]
     for cell in ("tp", "tn", "fp", "fn"):

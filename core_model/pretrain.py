@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from .batching import pad_ids, pad_index
 from .boxes import iou_matrix
-from .checkpoint import CheckpointError, save_checkpoint
+from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .config import ModelConfig
 from .dataset import ImageRegions, detect_regions, image_regions
 from .ipot import ot_distance
@@ -76,7 +76,8 @@ class PretrainCorpus:
     referred region, and every scene description with a region of that scene."""
 
     def __init__(self, roots: list[str | Path], config: ModelConfig,
-                 tokenizer: InstructionTokenizer, *, seed: int = 0, progress: bool = True):
+                 tokenizer: InstructionTokenizer, *, seed: int = 0, progress: bool = True,
+                 split: str = "train"):
         from .synth.catalog import COLOURS, KINDS
         self.kinds = ("background",) + tuple(KINDS)
         self.colours = ("none",) + tuple(COLOURS)
@@ -87,7 +88,7 @@ class PretrainCorpus:
         self.pairs: list[Pair] = []
         rng = np.random.default_rng(stable_seed(seed, "corpus"))
         for r, root in enumerate(roots):
-            records = load_split(root, "train").records
+            records = load_split(root, split).records
             for record in tqdm(records, desc=f"corpus {Path(root).name}", disable=not progress,
                                leave=False):
                 key = f"{r}/{record.image_file}"
@@ -313,6 +314,30 @@ def heads_from(model: Pretrainer, run: Path) -> None:
     heads = {k: v for k, v in trained.items()
              if k.startswith("heads.") and k in own and own[k].shape == v.shape}
     model.load_state_dict(heads, strict=False)
+
+
+@torch.no_grad()
+def detector_accuracy(run: str | Path, root: str | Path, split: str = "test") -> dict:
+    """How well a RAC-trained region CNN names the kind and colour of the regions that mostly
+    cover one object (soft label >= 0.5), on one split: what separates a detector fine-tuned on
+    a domain from a generic one."""
+    run = Path(run)
+    backbone, tokenizer, _ = load_checkpoint(run / "backbone")
+    corpus = PretrainCorpus([root], backbone.config, tokenizer, progress=False, split=split)
+    model = Pretrainer(backbone, len(corpus.kinds), len(corpus.colours))
+    model.load_state_dict(torch.load(run / "latest.pt", weights_only=False)["model"])
+    model.eval()
+    hits = {"kind": [], "colour": []}
+    for key in corpus.keys:
+        features = backbone.region_encoder(torch.from_numpy(corpus.images[key].inputs)).float()
+        for name, head, labels in (("kind", model.heads.rac_kind, corpus.soft_labels),
+                                   ("colour", model.heads.rac_colour, corpus.colour_labels)):
+            soft = labels[key]
+            keep = (soft.argmax(1) > 0) & (soft.max(1) >= 0.5)
+            predicted = head(features).argmax(1).numpy()
+            hits[name] += list(predicted[keep] == soft.argmax(1)[keep])
+    return {name: float(np.mean(h)) if h else float("nan") for name, h in hits.items()} | {
+        "regions": len(hits["kind"]), "images": len(corpus.keys)}
 
 
 def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig,

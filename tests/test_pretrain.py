@@ -8,7 +8,13 @@ import torch
 
 from core_model import make_config
 from core_model.ipot import cosine_cost, ipot, ot_distance
-from core_model.pretrain import PretrainConfig, mask_regions, mask_tokens, pretrain
+from core_model.pretrain import (
+    PretrainConfig,
+    detector_accuracy,
+    mask_regions,
+    mask_tokens,
+    pretrain,
+)
 from core_model.train import TrainConfig, initial_model
 
 from .test_train import MICRO
@@ -117,11 +123,15 @@ def test_pretraining_on_a_fixed_detector_keeps_its_cnn(corpus, tmp_path):
             save_every=steps, **kw), progress=False)
         return [json.loads(line)["loss_rac"] for line in (out / "metrics.jsonl").open()]
 
+    rac_losses(tmp_path / "untrained", 1)
     fresh_losses = rac_losses(tmp_path / "detector", 12)
     detector, _, _ = load_checkpoint(tmp_path / "detector" / "backbone")
     # continuing it on another corpus keeps its kind/colour heads, not just the CNN
     continued = rac_losses(tmp_path / "domain-detector", 1, init=str(tmp_path / "detector"))
     assert continued[0] < 0.8 * fresh_losses[0], (continued, fresh_losses)
+    seen = detector_accuracy(tmp_path / "detector", corpus, split="train")
+    assert seen["regions"] > 0 and np.isnan(seen["colour"])  # the toy objects have no colour
+    assert seen["kind"] > detector_accuracy(tmp_path / "untrained", corpus, split="train")["kind"]
     pretrain([corpus], tmp_path / "pre", config,
              PretrainConfig(steps=6, batch_size=8, precision="fp32", mix={"itm": 1, "mlm": 1},
                             init=str(tmp_path / "detector"), freeze_region_encoder=True,
