@@ -102,12 +102,23 @@ def image_regions(record: ImageRecord, boxes: np.ndarray, conf: np.ndarray,
                         loc=location_features(boxes, record.width, record.height))
 
 
+def context_slots(count: int, fraction: float, seed: int, image: str) -> np.ndarray:
+    """Which of an image's regions are given as context: all, or a random share of them."""
+    if fraction >= 1:
+        return np.arange(count)
+    keep = max(1, round(count * fraction))
+    rng = np.random.default_rng(stable_seed(seed, "context", image))
+    return np.sort(rng.choice(count, keep, replace=False))
+
+
 class MLUFIDataset(torch.utils.data.Dataset):
     """One split of a PFN-PIC-layout folder as balanced MLU-FI samples.
 
     size: "paper" (the paper's counts for the domain), an int, or None (every sample).
-    context_fraction: the share of an image's regions (most confident first) given as context;
-    0.5 is ablation (iii) of Table II.
+    context_fraction: the share of an image's regions given as context, a random subset fixed
+    per image and seed; 0.5 is ablation (iii) of Table II. Random, not the most confident: the
+    simulated detector ranks real objects first, so its top half keeps 86 % of the tabletop
+    objects and 97 % of the room ones and would drop only clutter, not context.
     """
 
     def __init__(self, root: str | Path, split: str, config: ModelConfig,
@@ -150,6 +161,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
         self.regions = {name: image_regions(self.records[name], *detections[name], config)
                         for name in tqdm(used, desc=f"regions {split}", disable=not progress,
                                          leave=False)}
+        self.context_slots = {name: context_slots(len(r.boxes), context_fraction, seed, name)
+                              for name, r in self.regions.items()}
         self.token_ids = encode_all([s.instruction for s in self.samples], tokenizer,
                                     config.max_text_len, f"{root} {split}")
         self.pad_id = tokenizer.pad_id
@@ -192,8 +205,7 @@ class MLUFIDataset(torch.utils.data.Dataset):
             s = self.samples[i]
             start = offsets[s.image_file]
             targets.append(start + s.cand_idx)
-            count = len(self.regions[s.image_file].boxes)
-            contexts.append(range(start, start + max(1, round(count * self.context_fraction))))
+            contexts.append(start + self.context_slots[s.image_file])
         input_ids, text_mask = pad_ids([self.token_ids[i] for i in indices], self.pad_id)
         context_index, context_mask = pad_index(contexts)
         regions = torch.from_numpy(np.concatenate(inputs))

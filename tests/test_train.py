@@ -260,3 +260,23 @@ def test_a_frozen_region_encoder_runs_once_and_changes_nothing(toy, tmp_path):
     for name, tensor in after.state_dict().items():
         if name.startswith("region_encoder."):
             assert torch.equal(tensor, start[name]), name
+
+
+def test_half_context_is_a_fixed_random_half_of_each_images_regions(toy, tokenizer):
+    """Ablation (iii): half the regions, not just the most confident half (which on the
+    simulated detector would drop only clutter)."""
+    full = MLUFIDataset(toy, "train", micro_config(), tokenizer, size=None, progress=False)
+    half = MLUFIDataset(toy, "train", micro_config(), tokenizer, size=None, progress=False,
+                        context_fraction=0.5)
+    prefixes = 0
+    for name, r in half.regions.items():
+        slots = half.context_slots[name]
+        assert len(slots) == max(1, round(len(r.boxes) / 2))
+        assert len(set(slots)) == len(slots) and slots.max() < len(r.boxes)
+        assert list(full.context_slots[name]) == list(range(len(r.boxes)))
+        prefixes += list(slots) == list(range(len(slots)))
+    assert prefixes < len(half.regions) / 2
+    a, b = half.collate([0, 1, 2]), half.collate([0, 1, 2])
+    assert torch.equal(a.context_index, b.context_index)
+    assert (a.context_mask.sum(1) == torch.tensor(
+        [len(half.context_slots[half.samples[i].image_file]) for i in range(3)])).all()
