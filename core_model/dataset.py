@@ -117,8 +117,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
     size: "paper" (the paper's counts for the domain), an int, or None (every sample).
     context_fraction: the share of an image's regions given as context, a random subset fixed
     per image and seed; 0.5 is ablation (iii) of Table II. Random, not the most confident: the
-    simulated detector ranks real objects first, so its top half keeps 86 % of the tabletop
-    objects and 97 % of the room ones and would drop only clutter, not context.
+    simulated detector ranks real objects first, so its top half keeps nearly every object and
+    would drop clutter, not context.
     """
 
     def __init__(self, root: str | Path, split: str, config: ModelConfig,
