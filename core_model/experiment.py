@@ -107,7 +107,7 @@ def run_table2(cfg: ExperimentConfig, command: str, progress: bool = True) -> Pa
         progress)}
     stages["pretraining"] = ensure_pretrained(pre, corpus, cfg.config, PretrainConfig(
         steps=cfg.pretrain_steps, batch_size=cfg.batch_size,
-        mix={"itm": 2, "mlm": 2, "mrfr": 1, "mrc": 1}, init=str(detector),
+        mix={k: w for k, w in PretrainConfig().mix.items() if k != "rac"}, init=str(detector),
         freeze_region_encoder=True), progress)
     summaries: dict[tuple[str, str], list[dict]] = {}
     for domain in cfg.domains:

@@ -356,9 +356,10 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
         raise ValueError("region attribute classification (rac) trains the region encoder; "
                          "drop it from --mix or do not freeze the encoder")
     backbone = TargetDependentUniter(model_config)
-    apply_text_init(backbone, tokenizer)
     if cfg.init:
         init_from(backbone, cfg.init, tokenizer)
+    else:
+        apply_text_init(backbone, tokenizer)
     backbone.region_encoder.requires_grad_(not cfg.freeze_region_encoder)
     model = Pretrainer(backbone, len(corpus.kinds), len(corpus.colours))
     if cfg.init:
