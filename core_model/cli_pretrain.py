@@ -35,6 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--init", default=None, help="run or checkpoint to start from")
     p.add_argument("--freeze-region-encoder", action="store_true",
                    help="keep the region CNN fixed (e.g. a detector from an earlier run)")
+    p.add_argument("--augment", action="store_true",
+                   help="rac: flip, shift, scale and brighten each crop at random, so the "
+                        "region CNN generalises beyond the training crops")
     p.add_argument("--resume", action="store_true")
     p.add_argument("--stop-at", type=int, default=None)
     p.add_argument("--threads", type=int, default=None, help="torch threads")
@@ -61,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
                          itm_hard_negatives=args.itm_hard_negatives, ot_weight=args.ot_weight,
                          seed=args.seed, data_seed=args.data_seed, precision=args.precision,
                          save_every=args.save_every, init=args.init,
-                         freeze_region_encoder=args.freeze_region_encoder)
+                         freeze_region_encoder=args.freeze_region_encoder,
+                         augment=args.augment)
     summary = pretrain(args.data, args.out, model_config, cfg, resume=args.resume,
                        progress=not args.no_progress, stop_at=args.stop_at,
                        command="tdu " + shlex.join(sys.argv[1:]))

@@ -62,6 +62,7 @@ class PretrainConfig:
     save_every: int = 1_000
     init: str | None = None               # a run or checkpoint to start from (e.g. a detector)
     freeze_region_encoder: bool = False   # pretrain the transformer on fixed region features
+    augment: bool = False                 # rac: random flip, shift, scale and brightness per crop
 
 
 @dataclass
@@ -232,6 +233,30 @@ def pair_batch(corpus: PretrainCorpus, pairs: list[tuple[Pair, str, int]]) -> Ba
                  context_mask=context_mask)
 
 
+def augment_crops(crops: torch.Tensor, gen: torch.Generator, shift: float = 0.1,
+                  scale: float = 0.1, brightness: float = 0.1) -> torch.Tensor:
+    """uint8 crops [R, 3, S, S] -> float crops (0..255), each flipped left-right with p 0.5,
+    shifted and scaled by up to `shift` and `scale` of its side, as a detector's proposals
+    jitter, and its brightness scaled by up to `brightness`. Every image's proposals are drawn
+    once, so without this the CNN learns each training crop by heart (96 % kind accuracy on
+    train, 53 % on test)."""
+    n = len(crops)
+
+    def uniform(amount: float) -> torch.Tensor:
+        return (torch.rand(n, generator=gen) * 2 - 1) * amount
+
+    flip = torch.where(torch.rand(n, generator=gen) < 0.5, -1.0, 1.0)
+    zoom = 1 + uniform(scale)
+    theta = torch.zeros(n, 2, 3)
+    theta[:, 0, 0] = zoom * flip
+    theta[:, 1, 1] = zoom
+    theta[:, 0, 2] = uniform(2 * shift)    # grid coordinates span 2 per side
+    theta[:, 1, 2] = uniform(2 * shift)
+    grid = F.affine_grid(theta, list(crops.shape), align_corners=False)
+    out = F.grid_sample(crops.float(), grid, padding_mode="border", align_corners=False)
+    return (out * (1 + uniform(brightness)).view(n, 1, 1, 1)).clamp(0, 255)
+
+
 def task_loss(model: Pretrainer, corpus: PretrainCorpus, task: str, chosen: list[Pair],
               cfg: PretrainConfig, rng: np.random.Generator, gen: torch.Generator) -> torch.Tensor:
     backbone = model.backbone
@@ -263,8 +288,8 @@ def task_loss(model: Pretrainer, corpus: PretrainCorpus, task: str, chosen: list
 
     if task == "rac":
         keys = sorted({p.image for p in chosen})
-        features = backbone.region_encoder(torch.from_numpy(
-            np.concatenate([corpus.images[k].inputs for k in keys])))
+        crops = torch.from_numpy(np.concatenate([corpus.images[k].inputs for k in keys]))
+        features = backbone.region_encoder(augment_crops(crops, gen) if cfg.augment else crops)
         loss = 0.0
         for head, labels in ((model.heads.rac_kind, corpus.soft_labels),
                              (model.heads.rac_colour, corpus.colour_labels)):

@@ -10,6 +10,7 @@ from core_model import make_config
 from core_model.ipot import cosine_cost, ipot, ot_distance
 from core_model.pretrain import (
     PretrainConfig,
+    augment_crops,
     detector_accuracy,
     mask_regions,
     mask_tokens,
@@ -96,6 +97,39 @@ def test_each_pretraining_loss_is_finite_and_falls(corpus, tmp_path, task):
               for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert all(np.isfinite(losses))
     assert np.mean(losses[-2:]) < losses[0], losses
+
+
+def test_crop_augmentation_without_jitter_only_mirrors():
+    crops = torch.randint(0, 256, (64, 3, 16, 16), dtype=torch.uint8)
+    out = augment_crops(crops, torch.Generator().manual_seed(0), shift=0, scale=0, brightness=0)
+    same = ((out - crops.float()).abs() < 1e-3).flatten(1).all(1)
+    mirrored = ((out - crops.float().flip(-1)).abs() < 1e-3).flatten(1).all(1)
+    assert bool((same | mirrored).all())
+    assert 10 < int(mirrored.sum()) < 54      # about half are flipped
+
+
+def test_crop_augmentation_jitters_each_crop_within_range_and_repeats_for_a_seed():
+    crops = torch.randint(0, 256, (32, 3, 16, 16), dtype=torch.uint8)
+    first = augment_crops(crops, torch.Generator().manual_seed(3))
+    again = augment_crops(crops, torch.Generator().manual_seed(3))
+    other = augment_crops(crops, torch.Generator().manual_seed(4))
+    assert first.shape == crops.shape and first.min() >= 0 and first.max() <= 255
+    assert torch.equal(first, again) and not torch.equal(first, other)
+    plain = crops.float()
+    assert bool(((first - plain).abs().flatten(1).amax(1) > 0).all())
+    # brightness moves the mean by at most 10 % (plus what the shift resamples)
+    assert bool(((first.mean((1, 2, 3)) / plain.mean((1, 2, 3)) - 1).abs() < 0.25).all())
+
+
+def test_augmented_region_classification_trains(corpus, tmp_path):
+    cfg = PretrainConfig(steps=30, batch_size=16, lr=2e-3, log_every=10, mix={"rac": 1},
+                         precision="fp32", save_every=30, augment=True)
+    pretrain([corpus], tmp_path / "run", make_config("demo", **MICRO), cfg, progress=False)
+    losses = [json.loads(line)["loss_rac"]
+              for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert all(np.isfinite(losses)) and losses[-1] < losses[0], losses
+    saved = json.loads((tmp_path / "run" / "pretrain_config.json").read_text())
+    assert saved["pretrain"]["augment"] is True
 
 
 def test_fine_tuning_starts_from_the_pretrained_backbone(corpus, tmp_path):
