@@ -26,6 +26,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--detector-steps", type=int, default=d.detector_steps)
     p.add_argument("--domain-detector-steps", type=int, default=d.domain_detector_steps)
     p.add_argument("--eval-every", type=int, default=d.eval_every)
+    p.add_argument("--augment-detector", action="store_true",
+                   help="train both detectors with random flip, shift, scale and brightness "
+                        "of the crops (tdu pretrain --augment)")
     p.add_argument("--data-root", type=Path, default=d.data_root)
     p.add_argument("--out", type=Path, default=d.out)
     p.add_argument("--report", type=Path, default=d.report)
@@ -47,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
                   batch_size=args.batch_size, lr=args.lr, pretrain_steps=args.pretrain_steps,
                   detector_steps=args.detector_steps,
                   domain_detector_steps=args.domain_detector_steps, eval_every=args.eval_every,
+                  augment_detector=args.augment_detector,
                   data_root=args.data_root, out=args.out, report=args.report)
     command = "tdu " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     print(f"wrote {run_table2(cfg, command, progress=not args.no_progress)}")

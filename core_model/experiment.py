@@ -11,7 +11,7 @@ import json
 import os
 import platform
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -69,6 +69,7 @@ class ExperimentConfig:
     detector_steps: int = 800         # the generic detector, on the pretraining corpus
     domain_detector_steps: int = 300  # its fine-tuning on one domain's train split
     pretrain_steps: int = 1_500
+    augment_detector: bool = False    # RAC with random flip, shift, scale and brightness
     workers: int = 2
 
 
@@ -79,9 +80,25 @@ def ensure_data(path: Path, domain: str, images: int, seed: int, workers: int) -
     return path
 
 
+def check_reusable(out: Path, file: str, section: str, wanted: PretrainConfig | TrainConfig
+                   ) -> None:
+    """A stage found in --out is reused only if it ran with the settings asked for now; a
+    setting it predates counts as that setting's default."""
+    path = out / file
+    if not path.is_file():
+        return
+    saved = json.loads(path.read_text())[section]
+    want, default = (json.loads(json.dumps(asdict(c))) for c in (wanted, type(wanted)()))
+    differ = [k for k, v in want.items() if saved.get(k, default[k]) != v]
+    if differ:
+        raise ValueError(f"{out} was run with other settings ({', '.join(differ)}); pass "
+                         "another --out, or delete that folder to redo it")
+
+
 def ensure_pretrained(out: Path, roots: list[Path], config: str, cfg: PretrainConfig,
                       progress: bool) -> dict:
     """One pretraining stage, skipped once done and resumed when interrupted."""
+    check_reusable(out, "pretrain_config.json", "pretrain", cfg)
     if not (out / "summary.json").is_file():
         pretrain(roots, out, make_config(config), cfg, resume=(out / "latest.pt").is_file(),
                  progress=progress)
@@ -103,8 +120,8 @@ def run_table2(cfg: ExperimentConfig, command: str, progress: bool = True) -> Pa
               for i, (d, n) in enumerate(cfg.pretrain_images.items())]
     detector, pre = cfg.out / "detector", cfg.out / "pretrain"
     stages = {"generic detector": ensure_pretrained(detector, corpus, cfg.config, PretrainConfig(
-        steps=cfg.detector_steps, batch_size=cfg.batch_size, lr=1e-3, mix={"rac": 1}),
-        progress)}
+        steps=cfg.detector_steps, batch_size=cfg.batch_size, lr=1e-3, mix={"rac": 1},
+        augment=cfg.augment_detector), progress)}
     stages["pretraining"] = ensure_pretrained(pre, corpus, cfg.config, PretrainConfig(
         steps=cfg.pretrain_steps, batch_size=cfg.batch_size,
         mix={k: w for k, w in PretrainConfig().mix.items() if k != "rac"}, init=str(detector),
@@ -115,21 +132,21 @@ def run_table2(cfg: ExperimentConfig, command: str, progress: bool = True) -> Pa
         stages[f"{domain} detector"] = ensure_pretrained(
             domain_detector, [data[domain]], cfg.config, PretrainConfig(
                 steps=cfg.domain_detector_steps, batch_size=cfg.batch_size, lr=5e-4,
-                mix={"rac": 1}, init=str(detector)), progress)
+                mix={"rac": 1}, init=str(detector), augment=cfg.augment_detector), progress)
         for key in cfg.methods:
             method = METHODS[key]
             for seed in range(cfg.seeds):
                 run = cfg.out / domain / key / f"seed{seed}"
+                train_cfg = TrainConfig(
+                    steps=cfg.steps, batch_size=cfg.batch_size, lr=cfg.lr, seed=seed,
+                    eval_every=cfg.eval_every, sizes=dict(cfg.sizes[domain]),
+                    freeze_region_encoder=True, init=str(pre) if method.pretrained else None,
+                    region_encoder_init=str(domain_detector if method.domain_detector
+                                            else detector), **method.train)
+                check_reusable(run, "train_config.json", "train", train_cfg)
                 if (run / "summary.json").is_file():
                     summary = json.loads((run / "summary.json").read_text())
                 else:
-                    train_cfg = TrainConfig(
-                        steps=cfg.steps, batch_size=cfg.batch_size, lr=cfg.lr, seed=seed,
-                        eval_every=cfg.eval_every, sizes=dict(cfg.sizes[domain]),
-                        freeze_region_encoder=True,
-                        init=str(pre) if method.pretrained else None,
-                        region_encoder_init=str(domain_detector if method.domain_detector
-                                                else detector), **method.train)
                     summary = train(data[domain], run, make_config(cfg.config, **method.model),
                                     train_cfg, resume=(run / "latest" / STATE_FILE).is_file(),
                                     progress=progress)

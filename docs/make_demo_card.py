@@ -155,7 +155,7 @@ class Stage:
 
 def earlier_stages(train_config: dict) -> list[Stage]:
     """The --init chain behind a training run, earliest first, as recorded in the run folders."""
-    init = train_config["train"].get("init")
+    init = (train_config.get("train") or train_config["pretrain"]).get("init")
     if not init:
         return []
     path = Path(init)
@@ -166,7 +166,7 @@ def earlier_stages(train_config: dict) -> list[Stage]:
             summary = (json.loads((run / "summary.json").read_text())
                        if (run / "summary.json").is_file() else None)
             stage = Stage(kind, path, config, summary)
-            return (earlier_stages(config) if kind == "train" else []) + [stage]
+            return earlier_stages(config) + [stage]
     return [Stage("unknown", path)]
 
 
@@ -217,8 +217,11 @@ def init_lines(train_config: dict) -> list[str]:
                    "```", ""]
         if stage.kind == "pretrain":
             wall = f", {stage.summary['wall_seconds'] / 60:.1f} min" if stage.summary else ""
-            lines += ["Pretraining (the region CNN learns kinds and colours on separate images; "
-                      f"{stage.config['pretrain']['steps']} steps{wall}):", "", *command]
+            mix = stage.config["pretrain"]["mix"]
+            what = ("the region CNN learns to name kinds and colours" if set(mix) == {"rac"}
+                    else "tasks " + ", ".join(f"{k}:{v:g}" for k, v in mix.items()))
+            lines += [f"Pretraining ({what}; {stage.config['pretrain']['steps']} steps{wall}):",
+                      "", *command]
         elif stage.kind == "train":
             start = read_meta(stage.init)["extra"]
             lines += [f"Training, earlier stage; the next stage starts from its "

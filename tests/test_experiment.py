@@ -1,5 +1,6 @@
 """`tdu experiment table2` end to end on a tiny budget: every method trains, the report has
-every cell, and a second invocation reads the finished runs instead of retraining them."""
+every cell, a second invocation reads the finished runs instead of retraining them, and one
+with other settings refuses to reuse them."""
 
 import re
 from dataclasses import replace
@@ -37,3 +38,7 @@ def test_table2_runs_every_method_and_writes_the_report(tmp_path, monkeypatch):
     assert sorted(p.stat().st_mtime for p in (tmp_path / "runs").rglob("summary.json")) == finished
     assert text.count("<!-- table2:start -->") == 1
     assert report.read_text().count("<!-- table2:start -->") == 1
+    for changed in (replace(cfg, augment_detector=True), replace(cfg, lr=1e-3)):
+        with pytest.raises(ValueError, match="other settings"):
+            run_table2(changed, "tdu experiment table2 (test)", progress=False)
+    assert sorted(p.stat().st_mtime for p in (tmp_path / "runs").rglob("summary.json")) == finished
