@@ -60,8 +60,8 @@ def main() -> None:
         "`python docs/make_demo_card.py --run RUN --ship`.", "",
         "## How it was made", "",
         "Data (deterministic for its seed):", "", "```bash"]
-    for folder in dict.fromkeys(data_folders(train_config)):
-        lines += data_commands(Path(folder))
+    lines += dict.fromkeys(line for folder in data_folders(train_config)
+                           for line in data_commands(Path(folder)))
     lines += ["```", ""]
     lines += init_lines(train_config)
     lines += ["Training" + (", last stage:" if is_training_run(train_config) else ":"), "",
