@@ -358,9 +358,10 @@ def detector_accuracy(run: str | Path, root: str | Path, split: str = "test") ->
         for name, head, labels in (("kind", model.heads.rac_kind, corpus.soft_labels),
                                    ("colour", model.heads.rac_colour, corpus.colour_labels)):
             soft = labels[key]
-            keep = (soft.argmax(1) > 0) & (soft.max(1) >= 0.5)
+            truth = soft.argmax(1)
+            keep = (truth > 0) & (soft.max(1) >= 0.5)
             predicted = head(features).argmax(1).numpy()
-            hits[name] += list(predicted[keep] == soft.argmax(1)[keep])
+            hits[name] += list(predicted[keep] == truth[keep])
     return {name: float(np.mean(h)) if h else float("nan") for name, h in hits.items()} | {
         "regions": len(hits["kind"]), "images": len(corpus.keys)}
 
