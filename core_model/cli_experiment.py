@@ -33,7 +33,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=d.out)
     p.add_argument("--report", type=Path, default=d.report)
     p.add_argument("--threads", type=int, default=None,
-                   help="torch threads (1 per process when two domains run side by side)")
+                   help="torch threads, split between the --jobs processes")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="domains fine-tuned side by side, one process each (2 on two cores)")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -53,5 +55,5 @@ def run(args: argparse.Namespace) -> int:
                   augment_detector=args.augment_detector,
                   data_root=args.data_root, out=args.out, report=args.report)
     command = "tdu " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    print(f"wrote {run_table2(cfg, command, progress=not args.no_progress)}")
+    print(f"wrote {run_table2(cfg, command, not args.no_progress, args.jobs)}")
     return 0

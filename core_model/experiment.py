@@ -8,13 +8,17 @@ summaries and from evaluating the saved checkpoints; nothing is typed by hand.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import platform
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from .checkpoint import load_checkpoint
 from .config import make_config
@@ -105,17 +109,47 @@ def ensure_pretrained(out: Path, roots: list[Path], config: str, cfg: PretrainCo
     return json.loads((out / "summary.json").read_text())
 
 
-def run_table2(cfg: ExperimentConfig, command: str, progress: bool = True) -> Path:
+def run_table2(cfg: ExperimentConfig, command: str, progress: bool = True, jobs: int = 1
+               ) -> Path:
     """The paper's pipeline in tdu's terms: a generic detector (the region CNN trained to name
     kinds and colours, RAC, on scenes other than the benchmark's), UNITER-style pretraining of the
     transformer on its fixed features, the detector fine-tuned on each domain's train split, and
     fine-tuning of every method on fixed (cached) region features, as UNITER reads Faster
-    R-CNN's."""
+    R-CNN's. With jobs > 1 the domains run side by side, one process each, after the shared
+    stages; torch's threads are split between them."""
     start = time.time()
-    data = {d: ensure_data(cfg.data_root / d, d, cfg.images[d], 0, cfg.workers)
-            for d in cfg.domains}
-    # Every domain's pretraining scenes, whichever domains this invocation fine-tunes, so that
-    # one process per domain shares the same detector and pretraining.
+    reused = sum((run / "summary.json").is_file() for run in stage_and_run_dirs(cfg))
+    for d in cfg.domains:
+        ensure_data(cfg.data_root / d, d, cfg.images[d], 0, cfg.workers)
+    stages = shared_stages(cfg, progress)
+    jobs = max(1, min(jobs, len(cfg.domains)))
+    if jobs == 1:
+        results = [run_domain(cfg, d, progress) for d in cfg.domains]
+    else:
+        threads = max(1, torch.get_num_threads() // jobs)
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            results = list(pool.map(partial(run_domain, cfg, progress=False, threads=threads),
+                                    cfg.domains))
+    summaries: dict[tuple[str, str], list[dict]] = {}
+    for stage, runs in results:
+        stages.update(stage)
+        summaries.update(runs)
+    data = {d: cfg.data_root / d for d in cfg.domains}
+    return write_report(cfg, summaries, stages, data, command, time.time() - start, jobs,
+                        reused)
+
+
+def stage_and_run_dirs(cfg: ExperimentConfig) -> list[Path]:
+    dirs = [cfg.out / "detector", cfg.out / "pretrain"]
+    for d in cfg.domains:
+        dirs += [cfg.out / d / "detector"] + [cfg.out / d / k / f"seed{i}" for k in cfg.methods
+                                              for i in range(cfg.seeds)]
+    return dirs
+
+
+def shared_stages(cfg: ExperimentConfig, progress: bool) -> dict[str, dict]:
+    """The generic detector and the pretraining, on every domain's pretraining scenes
+    (whichever domains this invocation fine-tunes), so that all domains share them."""
     corpus = [ensure_data(cfg.data_root / f"{d}-pretrain", d, n, 1000 + i, cfg.workers)
               for i, (d, n) in enumerate(cfg.pretrain_images.items())]
     detector, pre = cfg.out / "detector", cfg.out / "pretrain"
@@ -126,32 +160,43 @@ def run_table2(cfg: ExperimentConfig, command: str, progress: bool = True) -> Pa
         steps=cfg.pretrain_steps, batch_size=cfg.batch_size,
         mix={k: w for k, w in PretrainConfig().mix.items() if k != "rac"}, init=str(detector),
         freeze_region_encoder=True), progress)
+    return stages
+
+
+def run_domain(cfg: ExperimentConfig, domain: str, progress: bool, threads: int | None = None
+               ) -> tuple[dict[str, dict], dict[tuple[str, str], list[dict]]]:
+    """One domain's detector fine-tuning and every method's seeds, each skipped once done and
+    resumed when interrupted."""
+    if threads:
+        import torch
+        torch.set_num_threads(threads)
+    data = cfg.data_root / domain
+    detector, pre = cfg.out / "detector", cfg.out / "pretrain"
+    domain_detector = cfg.out / domain / "detector"
+    stages = {f"{domain} detector": ensure_pretrained(
+        domain_detector, [data], cfg.config, PretrainConfig(
+            steps=cfg.domain_detector_steps, batch_size=cfg.batch_size, lr=5e-4,
+            mix={"rac": 1}, init=str(detector), augment=cfg.augment_detector), progress)}
     summaries: dict[tuple[str, str], list[dict]] = {}
-    for domain in cfg.domains:
-        domain_detector = cfg.out / domain / "detector"
-        stages[f"{domain} detector"] = ensure_pretrained(
-            domain_detector, [data[domain]], cfg.config, PretrainConfig(
-                steps=cfg.domain_detector_steps, batch_size=cfg.batch_size, lr=5e-4,
-                mix={"rac": 1}, init=str(detector), augment=cfg.augment_detector), progress)
-        for key in cfg.methods:
-            method = METHODS[key]
-            for seed in range(cfg.seeds):
-                run = cfg.out / domain / key / f"seed{seed}"
-                train_cfg = TrainConfig(
-                    steps=cfg.steps, batch_size=cfg.batch_size, lr=cfg.lr, seed=seed,
-                    eval_every=cfg.eval_every, sizes=dict(cfg.sizes[domain]),
-                    freeze_region_encoder=True, init=str(pre) if method.pretrained else None,
-                    region_encoder_init=str(domain_detector if method.domain_detector
-                                            else detector), **method.train)
-                check_reusable(run, "train_config.json", "train", train_cfg)
-                if (run / "summary.json").is_file():
-                    summary = json.loads((run / "summary.json").read_text())
-                else:
-                    summary = train(data[domain], run, make_config(cfg.config, **method.model),
-                                    train_cfg, resume=(run / "latest" / STATE_FILE).is_file(),
-                                    progress=progress)
-                summaries.setdefault((domain, key), []).append(summary)
-    return write_report(cfg, summaries, stages, data, command, time.time() - start)
+    for key in cfg.methods:
+        method = METHODS[key]
+        for seed in range(cfg.seeds):
+            run = cfg.out / domain / key / f"seed{seed}"
+            train_cfg = TrainConfig(
+                steps=cfg.steps, batch_size=cfg.batch_size, lr=cfg.lr, seed=seed,
+                eval_every=cfg.eval_every, sizes=dict(cfg.sizes[domain]),
+                freeze_region_encoder=True, init=str(pre) if method.pretrained else None,
+                region_encoder_init=str(domain_detector if method.domain_detector
+                                        else detector), **method.train)
+            check_reusable(run, "train_config.json", "train", train_cfg)
+            if (run / "summary.json").is_file():
+                summary = json.loads((run / "summary.json").read_text())
+            else:
+                summary = train(data, run, make_config(cfg.config, **method.model), train_cfg,
+                                resume=(run / "latest" / STATE_FILE).is_file(),
+                                progress=progress)
+            summaries.setdefault((domain, key), []).append(summary)
+    return stages, summaries
 
 
 def mean_std(values: list[float]) -> str:
@@ -184,16 +229,19 @@ def verdict(full: list[float], other: list[float]) -> str:
 
 
 def write_report(cfg: ExperimentConfig, summaries: dict, stages: dict[str, dict],
-                 data: dict[str, Path], command: str, seconds: float) -> Path:
+                 data: dict[str, Path], command: str, seconds: float, jobs: int = 1,
+                 reused: int = 0) -> Path:
     domains = list(cfg.domains)
     compute = sum(s["wall_seconds"] for s in stages.values()) + sum(
         s["wall_seconds"] for runs in summaries.values() for s in runs)
     lines = ["## Table II and Table IV on tdu's generated benchmark", "",
              f"Produced by `{command}` on {platform.machine()} ({os.cpu_count()} cores), "
              f"{cfg.seeds} seeds per cell. Every stage and run together took "
-             f"{compute / 3600:.2f} h of compute (the sum of their wall times; two run side by "
-             f"side on this machine, one per domain); this invocation took "
-             f"{seconds / 3600:.2f} h, reading the runs an earlier one finished.", "",
+             f"{compute / 3600:.2f} h of compute (the sum of their wall times); this "
+             f"invocation took {seconds / 3600:.2f} h"
+             + (f", {jobs} domains side by side" if jobs > 1 else "")
+             + f", and reused {reused} of the {len(stages) + sum(map(len, summaries.values()))}"
+             " stages and runs from an earlier one.", "",
              "The pipeline, in the paper's terms:", "",
              f"1. *Detector*: the region CNN learns object kinds and colours (RAC) on separately "
              f"generated scenes of {', '.join(cfg.pretrain_images)}, {cfg.detector_steps} steps "

@@ -2,6 +2,7 @@
 every cell, a second invocation reads the finished runs instead of retraining them, and one
 with other settings refuses to reuse them."""
 
+import json
 import re
 from dataclasses import replace
 
@@ -42,3 +43,30 @@ def test_table2_runs_every_method_and_writes_the_report(tmp_path, monkeypatch):
         with pytest.raises(ValueError, match="other settings"):
             run_table2(changed, "tdu experiment table2 (test)", progress=False)
     assert sorted(p.stat().st_mtime for p in (tmp_path / "runs").rglob("summary.json")) == finished
+
+
+@pytest.mark.slow
+def test_table2_runs_domains_side_by_side(tmp_path):
+    """--jobs 2: each domain in its own (spawned) process after the shared stages; a second
+    invocation in one process reads every run they finished."""
+    config = tmp_path / "micro.json"
+    config.write_text(json.dumps({"preset": "demo", "model": MICRO}))
+    report = tmp_path / "results.md"
+    cfg = replace(ExperimentConfig(), domains=("room", "tabletop"), seeds=2,
+                  methods=("no-pretraining", "full"), config=str(config), steps=4, eval_every=4,
+                  batch_size=8, pretrain_steps=3, detector_steps=3, domain_detector_steps=2,
+                  data_root=tmp_path / "data", out=tmp_path / "runs", report=report,
+                  images={"room": 12, "tabletop": 8}, pretrain_images={"room": 6},
+                  sizes={d: {"train": 40, "validation": 16, "test": 16}
+                         for d in ("room", "tabletop")}, workers=1)
+    run_table2(cfg, "tdu experiment table2 --jobs 2 (test)", progress=False, jobs=2)
+    assert "2 domains side by side, and reused 0 of the 12" in report.read_text()
+    for d in cfg.domains:
+        for key in cfg.methods:
+            for seed in range(cfg.seeds):
+                assert (tmp_path / "runs" / d / key / f"seed{seed}" / "summary.json").is_file()
+    header = next(line for line in report.read_text().splitlines()
+                  if line.startswith("| Method |"))
+    assert header == "| Method | room | tabletop |"
+    run_table2(cfg, "tdu experiment table2 (test)", progress=False)
+    assert "reused 12 of the 12 stages and runs" in report.read_text()
