@@ -130,3 +130,15 @@ def load_checkpoint(folder: str | Path, tokenizer: InstructionTokenizer | None =
                                   f"{list(tensor.shape)} in the model its config describes")
     model.load_state_dict({k: v.to(expected[k].dtype) for k, v in state.items()})
     return model.eval(), tokenizer, meta
+
+
+def drop_records_after(log: Path, step: int) -> None:
+    """Drop the metrics a killed run logged after the checkpoint it resumes from, so that the
+    log reads as one uninterrupted run."""
+    if not log.is_file():
+        return
+    kept = [line for line in log.read_text().splitlines(keepends=True)
+            if line.strip() and json.loads(line)["step"] <= step]
+    tmp = log.with_suffix(".tmp")
+    tmp.write_text("".join(kept))
+    tmp.replace(log)

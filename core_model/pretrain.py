@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from .batching import pad_ids, pad_index
 from .boxes import iou_matrix
-from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from .checkpoint import CheckpointError, drop_records_after, load_checkpoint, save_checkpoint
 from .config import ModelConfig
 from .dataset import ImageRegions, detect_regions, image_regions
 from .ipot import ot_distance
@@ -399,7 +399,9 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
         step, wall = state["step"], state.get("wall_seconds", 0.0)
         torch.set_rng_state(state["torch_rng"])
     out.mkdir(parents=True, exist_ok=True)
-    if not resume:
+    if resume:
+        drop_records_after(out / "metrics.jsonl", step)
+    else:
         (out / "pretrain_config.json").write_text(json.dumps(
             {"command": command, "model": model_config.to_dict(), "pretrain": asdict(cfg),
              "data": [str(r) for r in roots], "pairs": len(corpus.pairs),

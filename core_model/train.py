@@ -22,7 +22,7 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from .architectures import build_model
-from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from .checkpoint import CheckpointError, drop_records_after, load_checkpoint, save_checkpoint
 from .config import ModelConfig
 from .dataset import MLUFIDataset, training_order
 from .evaluate import confusion, predict
@@ -217,6 +217,8 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
         wall = state["wall_seconds"]
     ddp = (torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model)
     run = Run(out, rank)
+    if resume and rank == 0:
+        drop_records_after(out / "metrics.jsonl", step)
     if rank == 0 and not resume:
         (out / "train_config.json").write_text(json.dumps(
             {"command": command, "model": model_config.to_dict(), "train": asdict(cfg),

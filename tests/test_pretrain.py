@@ -145,6 +145,25 @@ def test_fine_tuning_starts_from_the_pretrained_backbone(corpus, tmp_path):
         pretrain([corpus], tmp_path / "pre", make_config("demo", **MICRO), cfg, progress=False)
 
 
+def test_pretraining_resumes_exactly_after_a_kill(corpus, tmp_path):
+    """Killed after logging past its last checkpoint: the resumed run's log and weights match
+    an uninterrupted run's."""
+    config = make_config("demo", **MICRO)
+    cfg = PretrainConfig(steps=6, batch_size=8, precision="fp32", log_every=1, save_every=3)
+    pretrain([corpus], tmp_path / "straight", config, cfg, progress=False)
+    pretrain([corpus], tmp_path / "resumed", config, cfg, progress=False, stop_at=3)
+    with open(tmp_path / "resumed" / "metrics.jsonl", "a") as f:
+        f.write(json.dumps({"step": 4, "loss_itm": 9.9}) + "\n")
+    pretrain([corpus], tmp_path / "resumed", config, cfg, resume=True, progress=False)
+    def logged(run):
+        return [{k: v for k, v in json.loads(line).items() if k != "samples_per_s"}
+                for line in (tmp_path / run / "metrics.jsonl").open()]
+    assert logged("resumed") == logged("straight")
+    a, b = (torch.load(tmp_path / run / "latest.pt", weights_only=False)["model"]
+            for run in ("straight", "resumed"))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_pretraining_on_a_fixed_detector_keeps_its_cnn(corpus, tmp_path):
     """The paper's order: a detector first (RAC trains the CNN), then the transformer is
     pretrained on its fixed features, and fine-tuning can swap in another run's CNN."""

@@ -57,6 +57,8 @@ def test_resume_continues_exactly(toy, tmp_path):
     cfg = micro_config(dropout=0.1)
     train(toy, tmp_path / "straight", cfg, recipe(), progress=False)
     train(toy, tmp_path / "resumed", cfg, recipe(), progress=False, stop_at=3)
+    with open(tmp_path / "resumed" / "metrics.jsonl", "a") as f:  # killed after logging step 4
+        f.write(json.dumps({"step": 4, "loss": 9.9}) + "\n")
     train(toy, tmp_path / "resumed", cfg, recipe(), resume=True, progress=False)
     strip = [{k: v for k, v in m.items() if k != "samples_per_s"} for m in
              read_metrics(tmp_path / "straight")]
