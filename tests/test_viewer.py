@@ -409,6 +409,7 @@ def test_cli_warns_loudly_when_listening_beyond_this_machine(checkpoint):
             line = proc.stdout.readline()
         assert f"http://127.0.0.2:{port}/" in line
     finally:
-        proc.send_signal(__import__("signal").SIGINT)
+        proc.send_signal(__import__("signal").SIGTERM)  # as a service manager stops it
         _, err = proc.communicate(timeout=60)
     assert "WARNING: listening on 127.0.0.2: anyone who can reach this machine" in err
+    assert proc.returncode == 0, err

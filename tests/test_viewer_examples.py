@@ -59,8 +59,8 @@ def test_view_generated_scene_serves_the_page_and_stops(checkpoint, tmp_path):  
         assert len(regions["boxes"]) >= 10 and regions["instructions"]
     finally:
         proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=60)
-    assert proc.returncode == 0
+        rest, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, "".join(lines) + rest
 
 
 @pytest.mark.slow

@@ -4,8 +4,9 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
-import time
+import threading
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -149,16 +150,18 @@ def serve_dataset(args: argparse.Namespace) -> int:
 
 def serve(app: PageApp, host: str, what: str, power: str = "use the viewer and upload images to it"
           ) -> int:
-    """Print where the page is and serve it until Ctrl-C."""
+    """Print where the page is and serve it until Ctrl-C or SIGTERM. The signals only set an
+    event, so no KeyboardInterrupt can land inside the server's shutdown; exit status 0."""
     if host not in LOCAL_HOSTS:
         print(f"WARNING: listening on {host}: anyone who can reach this machine on that "
               f"network can {power}.", file=sys.stderr)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     print(f"tdu-viewer: serving {what} at {app.url}", flush=True)
-    try:
-        while True:
-            time.sleep(3600)
-    except KeyboardInterrupt:
-        app.stop()
+    while not stop.wait(3600):
+        pass
+    app.stop()
     return 0
 
 
