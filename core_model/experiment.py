@@ -119,8 +119,8 @@ def run_table2(cfg: ExperimentConfig, command: str, progress: bool = True, jobs:
     stages; torch's threads are split between them."""
     start = time.time()
     reused = sum((run / "summary.json").is_file() for run in stage_and_run_dirs(cfg))
-    for d in cfg.domains:
-        ensure_data(cfg.data_root / d, d, cfg.images[d], 0, cfg.workers)
+    data = {d: ensure_data(cfg.data_root / d, d, cfg.images[d], 0, cfg.workers)
+            for d in cfg.domains}
     stages = shared_stages(cfg, progress)
     jobs = max(1, min(jobs, len(cfg.domains)))
     if jobs == 1:
@@ -134,15 +134,18 @@ def run_table2(cfg: ExperimentConfig, command: str, progress: bool = True, jobs:
     for stage, runs in results:
         stages.update(stage)
         summaries.update(runs)
-    data = {d: cfg.data_root / d for d in cfg.domains}
     return write_report(cfg, summaries, stages, data, command, time.time() - start, jobs,
                         reused)
+
+
+def run_dir(cfg: ExperimentConfig, domain: str, method: str, seed: int) -> Path:
+    return cfg.out / domain / method / f"seed{seed}"
 
 
 def stage_and_run_dirs(cfg: ExperimentConfig) -> list[Path]:
     dirs = [cfg.out / "detector", cfg.out / "pretrain"]
     for d in cfg.domains:
-        dirs += [cfg.out / d / "detector"] + [cfg.out / d / k / f"seed{i}" for k in cfg.methods
+        dirs += [cfg.out / d / "detector"] + [run_dir(cfg, d, k, i) for k in cfg.methods
                                               for i in range(cfg.seeds)]
     return dirs
 
@@ -168,7 +171,6 @@ def run_domain(cfg: ExperimentConfig, domain: str, progress: bool, threads: int 
     """One domain's detector fine-tuning and every method's seeds, each skipped once done and
     resumed when interrupted."""
     if threads:
-        import torch
         torch.set_num_threads(threads)
     data = cfg.data_root / domain
     detector, pre = cfg.out / "detector", cfg.out / "pretrain"
@@ -181,7 +183,7 @@ def run_domain(cfg: ExperimentConfig, domain: str, progress: bool, threads: int 
     for key in cfg.methods:
         method = METHODS[key]
         for seed in range(cfg.seeds):
-            run = cfg.out / domain / key / f"seed{seed}"
+            run = run_dir(cfg, domain, key, seed)
             train_cfg = TrainConfig(
                 steps=cfg.steps, batch_size=cfg.batch_size, lr=cfg.lr, seed=seed,
                 eval_every=cfg.eval_every, sizes=dict(cfg.sizes[domain]),
