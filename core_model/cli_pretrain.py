@@ -33,6 +33,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--precision", choices=["bf16", "fp32"], default=d.precision)
     p.add_argument("--save-every", type=int, default=d.save_every)
     p.add_argument("--init", default=None, help="run or checkpoint to start from")
+    p.add_argument("--region-encoder", default=None, metavar="RUN",
+                   help="take only the region CNN from this run or checkpoint (e.g. a detector "
+                        "under a transformer with another number of layers)")
     p.add_argument("--freeze-region-encoder", action="store_true",
                    help="keep the region CNN fixed (e.g. a detector from an earlier run)")
     p.add_argument("--augment", action="store_true",
@@ -64,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
                          itm_hard_negatives=args.itm_hard_negatives, ot_weight=args.ot_weight,
                          seed=args.seed, data_seed=args.data_seed, precision=args.precision,
                          save_every=args.save_every, init=args.init,
+                         region_encoder_init=args.region_encoder,
                          freeze_region_encoder=args.freeze_region_encoder,
                          augment=args.augment)
     summary = pretrain(args.data, args.out, model_config, cfg, resume=args.resume,

@@ -61,6 +61,8 @@ class PretrainConfig:
     log_every: int = 50
     save_every: int = 1_000
     init: str | None = None               # a run or checkpoint to start from (e.g. a detector)
+    region_encoder_init: str | None = None  # take only the region CNN of this run (a detector
+    #                                         under a transformer of another size)
     freeze_region_encoder: bool = False   # pretrain the transformer on fixed region features
     augment: bool = False                 # rac: random flip, shift, scale and brightness per crop
 
@@ -369,7 +371,7 @@ def detector_accuracy(run: str | Path, root: str | Path, split: str = "test") ->
 def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig,
              cfg: PretrainConfig, *, resume: bool = False, progress: bool = True,
              stop_at: int | None = None, command: str | None = None) -> dict:
-    from .train import init_from, learning_rate, make_optimizer
+    from .train import init_from, learning_rate, make_optimizer, region_encoder_from
     started = time.time()
     out = Path(out)
     state_path = out / "latest.pt"
@@ -386,6 +388,8 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
         init_from(backbone, cfg.init, tokenizer)
     else:
         apply_text_init(backbone, tokenizer)
+    if cfg.region_encoder_init:
+        region_encoder_from(backbone, cfg.region_encoder_init)
     backbone.region_encoder.requires_grad_(not cfg.freeze_region_encoder)
     model = Pretrainer(backbone, len(corpus.kinds), len(corpus.colours))
     if cfg.init:

@@ -194,6 +194,18 @@ def test_pretraining_on_a_fixed_detector_keeps_its_cnn(corpus, tmp_path):
                     strict=True):
         assert torch.equal(a, b)
     assert not torch.equal(detector.classifier.weight, pre.classifier.weight)
+    # a deeper transformer cannot start from the detector whole, only from its CNN
+    deeper = make_config("demo", **{**MICRO, "num_layers": config.num_layers + 1})
+    with pytest.raises(Exception, match="num_layers is 2 there, 3 here"):
+        pretrain([corpus], tmp_path / "deep-whole", deeper,
+                 PretrainConfig(steps=2, init=str(tmp_path / "detector")), progress=False)
+    pretrain([corpus], tmp_path / "deep", deeper,
+             PretrainConfig(steps=2, batch_size=8, precision="fp32", mix={"itm": 1},
+                            region_encoder_init=str(tmp_path / "detector"),
+                            freeze_region_encoder=True, save_every=2), progress=False)
+    deep, _, _ = load_checkpoint(tmp_path / "deep" / "backbone")
+    assert len(deep.layers) == config.num_layers + 1
+    assert torch.equal(deep.region_encoder.out.weight, detector.region_encoder.out.weight)
     with pytest.raises(ValueError, match="rac"):
         pretrain([corpus], tmp_path / "bad", config,
                  PretrainConfig(steps=2, mix={"rac": 1}, freeze_region_encoder=True),
