@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 # name -> (module, help). Each module has add_arguments(parser) and run(args) -> int | None.
@@ -13,6 +14,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "data": ("core_model.cli_data", "check a dataset folder: counts per split, every problem"),
     "train": ("core_model.cli_train", "fine-tune with the paper's recipe (Table I)"),
     "eval": ("core_model.cli_eval", "accuracy, confusion matrix, accuracy by instruction kind"),
+    "compare": ("core_model.cli_compare", "two models on the same samples: paired McNemar test"),
     "pretrain": ("core_model.cli_pretrain", "UNITER pretraining: MLM, MRM, ITM + OT alignment"),
     "experiment": ("core_model.cli_experiment", "Table II: baselines and ablations, several seeds"),
     "record": ("recordings.cli_record", "a Rerun recording of the failures on a split"),
@@ -38,11 +40,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    from .checkpoint import CheckpointError
     try:
         return importlib.import_module(args._module).run(args) or 0
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except (ValueError, CheckpointError, OSError) as error:
+        # bad input (data, checkpoints, files) is the user's to fix: say what, not where
+        if os.environ.get("TDU_TRACEBACK"):
+            raise
+        print(f"tdu {args.command}: error: {error}\n(set TDU_TRACEBACK=1 for the traceback)",
+              file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
