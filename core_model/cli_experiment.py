@@ -15,7 +15,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     d = ExperimentConfig()
     p.add_argument("name", choices=["table2"])
     p.add_argument("--domains", default=",".join(d.domains))
-    p.add_argument("--seeds", type=int, default=d.seeds)
+    p.add_argument("--seeds", type=parse_seeds, default=d.seeds,
+                   help="seeds per cell, or per domain: tabletop:2,room:5")
     p.add_argument("--config", default=d.config)
     p.add_argument("--methods", default=",".join(d.methods),
                    help=f"subset of {', '.join(METHODS)}")
@@ -39,15 +40,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true")
 
 
+def parse_seeds(text: str) -> int | dict[str, int]:
+    try:
+        if ":" not in text:
+            return int(text)
+        return {d: int(n) for d, _, n in (part.partition(":") for part in text.split(","))}
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--seeds wants a count or domain:count pairs (tabletop:2,room:5), got {text!r}"
+        ) from None
+
+
 def run(args: argparse.Namespace) -> int:
     methods = tuple(args.methods.split(","))
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise SystemExit(f"unknown method(s) {unknown}; choose from {', '.join(METHODS)}")
+    domains = tuple(args.domains.split(","))
+    if isinstance(args.seeds, dict) and set(args.seeds) != set(domains):
+        raise SystemExit(f"--seeds names {', '.join(args.seeds)}; --domains is {args.domains}")
     if args.threads:
         import torch
         torch.set_num_threads(args.threads)
-    cfg = replace(ExperimentConfig(), domains=tuple(args.domains.split(",")), seeds=args.seeds,
+    cfg = replace(ExperimentConfig(), domains=domains, seeds=args.seeds,
                   config=args.config, methods=methods, steps=args.steps,
                   batch_size=args.batch_size, lr=args.lr, pretrain_steps=args.pretrain_steps,
                   detector_steps=args.detector_steps,

@@ -54,7 +54,7 @@ METHODS: dict[str, Method] = {
 @dataclass
 class ExperimentConfig:
     domains: tuple[str, ...] = ("tabletop", "room")
-    seeds: int = 2
+    seeds: int | dict[str, int] = 2  # per cell, or per domain (a small one needs more)
     config: str = "demo"
     methods: tuple[str, ...] = tuple(METHODS)
     data_root: Path = Path("data/table2")
@@ -138,6 +138,17 @@ def run_table2(cfg: ExperimentConfig, command: str, progress: bool = True, jobs:
                         reused)
 
 
+def domain_seeds(cfg: ExperimentConfig, domain: str) -> int:
+    return cfg.seeds[domain] if isinstance(cfg.seeds, dict) else cfg.seeds
+
+
+def seeds_text(cfg: ExperimentConfig) -> str:
+    counts = {d: domain_seeds(cfg, d) for d in cfg.domains}
+    if len(set(counts.values())) == 1:
+        return f"{next(iter(counts.values()))} seeds per cell"
+    return "seeds per cell: " + ", ".join(f"{n} on {d}" for d, n in counts.items())
+
+
 def run_dir(cfg: ExperimentConfig, domain: str, method: str, seed: int) -> Path:
     return cfg.out / domain / method / f"seed{seed}"
 
@@ -146,7 +157,7 @@ def stage_and_run_dirs(cfg: ExperimentConfig) -> list[Path]:
     dirs = [cfg.out / "detector", cfg.out / "pretrain"]
     for d in cfg.domains:
         dirs += [cfg.out / d / "detector"] + [run_dir(cfg, d, k, i) for k in cfg.methods
-                                              for i in range(cfg.seeds)]
+                                              for i in range(domain_seeds(cfg, d))]
     return dirs
 
 
@@ -182,7 +193,7 @@ def run_domain(cfg: ExperimentConfig, domain: str, progress: bool, threads: int 
     summaries: dict[tuple[str, str], list[dict]] = {}
     for key in cfg.methods:
         method = METHODS[key]
-        for seed in range(cfg.seeds):
+        for seed in range(domain_seeds(cfg, domain)):
             run = run_dir(cfg, domain, key, seed)
             train_cfg = TrainConfig(
                 steps=cfg.steps, batch_size=cfg.batch_size, lr=cfg.lr, seed=seed,
@@ -210,7 +221,7 @@ def kind_accuracy(cfg: ExperimentConfig, domain: str, key: str, data: Path) -> d
     """Test accuracy by instruction kind of one method's best checkpoints, mean over seeds;
     each evaluated with the context it was trained with."""
     runs = []
-    for seed in range(cfg.seeds):
+    for seed in range(domain_seeds(cfg, domain)):
         model, tokenizer, meta = load_checkpoint(cfg.out / domain / key / f"seed{seed}" / "best")
         ds = split_for_checkpoint(data, "test", model.config, tokenizer, meta,
                                   size=cfg.sizes[domain]["test"], progress=False)
@@ -238,7 +249,7 @@ def write_report(cfg: ExperimentConfig, summaries: dict, stages: dict[str, dict]
         s["wall_seconds"] for runs in summaries.values() for s in runs)
     lines = ["## Table II and Table IV on tdu's generated benchmark", "",
              f"Produced by `{command}` on {platform.machine()} ({os.cpu_count()} cores), "
-             f"{cfg.seeds} seeds per cell. Every stage and run together took "
+             f"{seeds_text(cfg)}. Every stage and run together took "
              f"{compute / 3600:.2f} h of compute (the sum of their wall times); this "
              f"invocation took {seconds / 3600:.2f} h"
              + (f", {jobs} domains side by side" if jobs > 1 else "")
@@ -263,7 +274,9 @@ def write_report(cfg: ExperimentConfig, summaries: dict, stages: dict[str, dict]
                  f"{d} " + ", ".join(f"{k} {v}" for k, v in summaries[(d, cfg.methods[0])][0]
                                      ["sizes"].items()) for d in domains) + ".", "",
              "### Table II: test accuracy [%], mean ± std over seeds", "",
-             "| Method | " + " | ".join(domains) + " |",
+             "| Method | " + " | ".join(
+                 d if isinstance(cfg.seeds, int) else f"{d} ({domain_seeds(cfg, d)} seeds)"
+                 for d in domains) + " |",
              "|---|" + "---|" * len(domains)]
     for key in cfg.methods:
         cells = [mean_std([s["test_accuracy"] for s in summaries[(d, key)]]) for d in domains]

@@ -70,3 +70,11 @@ def test_table2_runs_domains_side_by_side(tmp_path):
     assert header == "| Method | room | tabletop |"
     run_table2(cfg, "tdu experiment table2 (test)", progress=False)
     assert "reused 12 of the 12 stages and runs" in report.read_text()
+    # the small domain gets more seeds; only its new runs train
+    more = replace(cfg, seeds={"room": 3, "tabletop": 2})
+    run_table2(more, "tdu experiment table2 --seeds room:3,tabletop:2 (test)", progress=False)
+    text = report.read_text()
+    assert "seeds per cell: 3 on room, 2 on tabletop" in text and "reused 12 of the 14" in text
+    assert "| Method | room (3 seeds) | tabletop (2 seeds) |" in text
+    assert (tmp_path / "runs" / "room" / "full" / "seed2" / "summary.json").is_file()
+    assert not (tmp_path / "runs" / "tabletop" / "full" / "seed2").exists()
