@@ -46,6 +46,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader left (`tdu compare A B | head`): nothing is wrong with the input
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except (ValueError, CheckpointError, OSError) as error:
         # bad input (data, checkpoints, files) is the user's to fix: say what, not where
         if os.environ.get("TDU_TRACEBACK"):
