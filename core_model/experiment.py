@@ -142,11 +142,14 @@ def domain_seeds(cfg: ExperimentConfig, domain: str) -> int:
     return cfg.seeds[domain] if isinstance(cfg.seeds, dict) else cfg.seeds
 
 
+def seeds_differ(cfg: ExperimentConfig) -> bool:
+    return len({domain_seeds(cfg, d) for d in cfg.domains}) > 1
+
+
 def seeds_text(cfg: ExperimentConfig) -> str:
-    counts = {d: domain_seeds(cfg, d) for d in cfg.domains}
-    if len(set(counts.values())) == 1:
-        return f"{next(iter(counts.values()))} seeds per cell"
-    return "seeds per cell: " + ", ".join(f"{n} on {d}" for d, n in counts.items())
+    if not seeds_differ(cfg):
+        return f"{domain_seeds(cfg, cfg.domains[0])} seeds per cell"
+    return "seeds per cell: " + ", ".join(f"{domain_seeds(cfg, d)} on {d}" for d in cfg.domains)
 
 
 def run_dir(cfg: ExperimentConfig, domain: str, method: str, seed: int) -> Path:
@@ -275,7 +278,7 @@ def write_report(cfg: ExperimentConfig, summaries: dict, stages: dict[str, dict]
                                      ["sizes"].items()) for d in domains) + ".", "",
              "### Table II: test accuracy [%], mean ± std over seeds", "",
              "| Method | " + " | ".join(
-                 d if isinstance(cfg.seeds, int) else f"{d} ({domain_seeds(cfg, d)} seeds)"
+                 f"{d} ({domain_seeds(cfg, d)} seeds)" if seeds_differ(cfg) else d
                  for d in domains) + " |",
              "|---|" + "---|" * len(domains)]
     for key in cfg.methods:

@@ -32,7 +32,6 @@ from .ipot import ot_distance
 from .model import Batch, TargetDependentUniter
 from .pfnpic import load_split
 from .samples import label_regions, stable_seed
-from .text_init import apply_text_init
 from .tokenizer import InstructionTokenizer
 
 TASKS = ("itm", "mlm", "mrfr", "mrc", "rac")
@@ -371,7 +370,7 @@ def detector_accuracy(run: str | Path, root: str | Path, split: str = "test") ->
 def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig,
              cfg: PretrainConfig, *, resume: bool = False, progress: bool = True,
              stop_at: int | None = None, command: str | None = None) -> dict:
-    from .train import init_from, learning_rate, make_optimizer, region_encoder_from
+    from .train import learning_rate, make_optimizer, start_weights
     started = time.time()
     out = Path(out)
     state_path = out / "latest.pt"
@@ -384,12 +383,7 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
         raise ValueError("region attribute classification (rac) trains the region encoder; "
                          "drop it from --mix or do not freeze the encoder")
     backbone = TargetDependentUniter(model_config)
-    if cfg.init:
-        init_from(backbone, cfg.init, tokenizer)
-    else:
-        apply_text_init(backbone, tokenizer)
-    if cfg.region_encoder_init:
-        region_encoder_from(backbone, cfg.region_encoder_init)
+    start_weights(backbone, cfg.init, cfg.region_encoder_init, tokenizer)
     backbone.region_encoder.requires_grad_(not cfg.freeze_region_encoder)
     model = Pretrainer(backbone, len(corpus.kinds), len(corpus.colours))
     if cfg.init:

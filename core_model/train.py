@@ -119,13 +119,20 @@ def initial_model(model_config: ModelConfig, cfg: TrainConfig,
                   tokenizer: InstructionTokenizer) -> TargetDependentUniter:
     torch.manual_seed(cfg.seed)
     model = build_model(model_config)
-    if cfg.init:
-        init_from(model, cfg.init, tokenizer)
+    start_weights(model, cfg.init, cfg.region_encoder_init, tokenizer)
+    return model
+
+
+def start_weights(model: TargetDependentUniter, init: str | None,
+                  region_encoder_init: str | None, tokenizer: InstructionTokenizer) -> None:
+    """What fine-tuning and pretraining start from: a run or checkpoint (else the text model's
+    weights), then optionally another run's region CNN."""
+    if init:
+        init_from(model, init, tokenizer)
     else:
         apply_text_init(model, tokenizer)
-    if cfg.region_encoder_init:
-        region_encoder_from(model, cfg.region_encoder_init)
-    return model
+    if region_encoder_init:
+        region_encoder_from(model, region_encoder_init)
 
 
 def checkpoint_folder(path: str | Path) -> Path:
