@@ -27,6 +27,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mix", default=",".join(f"{k}:{v:g}" for k, v in d.mix.items()),
                    help="task mixing ratios, e.g. itm:2,mlm:2,mrfr:1,mrc:1")
     p.add_argument("--itm-hard-negatives", type=float, default=d.itm_hard_negatives)
+    p.add_argument("--itm-object-negatives", action="store_true",
+                   help="same-image ITM negatives lie on another object, not on background")
     p.add_argument("--ot-weight", type=float, default=d.ot_weight)
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--data-seed", type=int, default=d.data_seed)
@@ -64,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
     model_config = make_config(args.config, **parse_overrides(args.set))
     cfg = PretrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                          warmup=args.warmup, mix=parse_mix(args.mix),
-                         itm_hard_negatives=args.itm_hard_negatives, ot_weight=args.ot_weight,
+                         itm_hard_negatives=args.itm_hard_negatives,
+                         itm_object_negatives=args.itm_object_negatives, ot_weight=args.ot_weight,
                          seed=args.seed, data_seed=args.data_seed, precision=args.precision,
                          save_every=args.save_every, init=args.init,
                          region_encoder_init=args.region_encoder,

@@ -58,6 +58,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="samples per split: paper, all, or TRAIN,VAL,TEST")
     p.add_argument("--context-fraction", type=float, default=d.context_fraction,
                    help="share of each image's regions given as context (0.5: ablation iii)")
+    p.add_argument("--hard-negatives", type=float, default=d.hard_negatives,
+                   help="chance that a training pair's negative is another object of the "
+                        "target's kind, where the data names kinds (default 0: uniform)")
     p.add_argument("--features", default=None, help="folder of per-image .npz region features")
     p.add_argument("--init", default=None, help="pretraining run or checkpoint to start from")
     p.add_argument("--region-encoder", default=None, metavar="RUN",
@@ -86,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
                       freeze_region_encoder=args.freeze_region_encoder, per_image=args.per_image,
                       sizes=parse_sizes(args.sizes), data_seed=args.data_seed,
                       context_fraction=args.context_fraction,
-                      features_dir=args.features, init=args.init,
+                      hard_negatives=args.hard_negatives, features_dir=args.features, init=args.init,
                       region_encoder_init=args.region_encoder)
     if args.seeds == 1:
         summary = train(args.data, args.out, model_config, cfg, resume=args.resume,

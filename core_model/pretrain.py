@@ -53,6 +53,8 @@ class PretrainConfig:
     mask_prob: float = 0.15
     itm_hard_negatives: float = 0.5   # share of ITM negatives that are another region of the
     #                                   same image (the fine-tuning task); the rest swap images
+    itm_object_negatives: bool = False  # those same-image negatives cover another object, so
+    #                                     matching must read the words, not only objectness
     ot_weight: float = 0.1
     seed: int = 0
     data_seed: int = 0
@@ -71,6 +73,7 @@ class Pair:
     image: str        # key into the corpus' images
     text: list[int]   # word-piece ids
     target: int       # the referred region (or a region of the described scene)
+    referred: bool = True  # an instruction about `target`, not a description of the scene
 
 
 class PretrainCorpus:
@@ -112,7 +115,7 @@ class PretrainCorpus:
                         self.pairs.append(Pair(key, tokenizer.encode(text).ids, positive))
                 for text in record.extra.get("descriptions") or []:
                     self.pairs.append(Pair(key, tokenizer.encode(text).ids,
-                                           int(rng.integers(len(boxes)))))
+                                           int(rng.integers(len(boxes))), referred=False))
         if not self.pairs:
             raise CheckpointError("the pretraining corpus is empty: no train split with "
                                   "instructions in " + ", ".join(map(str, roots)))
@@ -258,26 +261,35 @@ def augment_crops(crops: torch.Tensor, gen: torch.Generator, shift: float = 0.1,
     return (out * (1 + uniform(brightness)).view(n, 1, 1, 1)).clamp(0, 255)
 
 
+def itm_negative(corpus: PretrainCorpus, pair: Pair, cfg: PretrainConfig,
+                 rng: np.random.Generator) -> tuple[str, int]:
+    """(image, region) that does not match the pair's text. With p itm_hard_negatives, for an
+    instruction, a region of its own image away from the target (IoU < 0.3; with
+    itm_object_negatives, one on another object); otherwise a region of another image. A
+    description matches every region of its scene, so its negatives always swap images."""
+    if pair.referred and rng.random() < cfg.itm_hard_negatives:
+        boxes = corpus.images[pair.image].boxes
+        far = iou_matrix(boxes, boxes[pair.target][None])[:, 0] < 0.3
+        if cfg.itm_object_negatives:
+            far &= corpus.soft_labels[pair.image][:, 1:].max(1) >= 0.5
+        if far.any():
+            return pair.image, int(rng.choice(np.flatnonzero(far)))
+    other = corpus.keys[int(rng.integers(len(corpus.keys)))]
+    while other == pair.image and len(corpus.keys) > 1:
+        other = corpus.keys[int(rng.integers(len(corpus.keys)))]
+    return other, int(rng.integers(len(corpus.images[other].boxes)))
+
+
 def task_loss(model: Pretrainer, corpus: PretrainCorpus, task: str, chosen: list[Pair],
               cfg: PretrainConfig, rng: np.random.Generator, gen: torch.Generator) -> torch.Tensor:
     backbone = model.backbone
     if task == "itm":
         triples, labels = [], []
         for p in chosen:
-            if rng.random() < 0.5:
-                triples.append((p, p.image, p.target))
-                labels.append(1)
-                continue
-            boxes = corpus.images[p.image].boxes
-            far = np.where(iou_matrix(boxes, boxes[p.target][None])[:, 0] < 0.3)[0]
-            if rng.random() < cfg.itm_hard_negatives and len(far):
-                triples.append((p, p.image, int(rng.choice(far))))
-            else:
-                other = corpus.keys[int(rng.integers(len(corpus.keys)))]
-                while other == p.image and len(corpus.keys) > 1:
-                    other = corpus.keys[int(rng.integers(len(corpus.keys)))]
-                triples.append((p, other, int(rng.integers(len(corpus.images[other].boxes)))))
-            labels.append(0)
+            positive = rng.random() < 0.5
+            triples.append((p, p.image, p.target) if positive else
+                           (p, *itm_negative(corpus, p, cfg, rng)))
+            labels.append(int(positive))
         batch = pair_batch(corpus, triples)
         hidden, key_mask, _ = backbone.encode(batch)
         t = batch.input_ids.shape[1]

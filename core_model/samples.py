@@ -62,20 +62,46 @@ def label_regions(regions: np.ndarray, gt_box: np.ndarray) -> tuple[int | None, 
     return positive, np.where(ious < NEGATIVE_IOU)[0], ious
 
 
-def image_samples(record: ImageRecord, regions: np.ndarray, seed: int = 0) -> list[Sample]:
+def same_kind_regions(record: ImageRecord, regions: np.ndarray, target: int,
+                      negatives: np.ndarray) -> np.ndarray:
+    """The negatives that mostly cover (IoU >= 0.5) another object of the target's kind: the
+    ones only the instruction's location or relation words tell apart. Empty where the data
+    names no kinds (real PFN-PIC)."""
+    kind = record.objects[target].extra.get("kind")
+    if kind is None or len(negatives) == 0:
+        return negatives[:0]
+    iou = iou_matrix(regions[negatives], record.gt_boxes)
+    owner = iou.argmax(1)
+    same = np.array([iou[i, j] >= 0.5 and j != target and record.objects[j].extra.get("kind") == kind
+                     for i, j in enumerate(owner)], dtype=bool)
+    return negatives[same]
+
+
+def image_samples(record: ImageRecord, regions: np.ndarray, seed: int = 0,
+                  hard_negatives: float = 0.0) -> list[Sample]:
     """Every (object, instruction) of one image with a positive region gives a positive and one
-    uniformly drawn negative; pairs without a region above 0.7 give nothing."""
+    uniformly drawn negative; pairs without a region above 0.7 give nothing.
+
+    hard_negatives: the chance that the negative is drawn instead from the regions on another
+    object of the target's kind, where there are any (training only: a uniform draw gives such
+    negatives to 2 % of the pairs, and they are the ones a model gets wrong most)."""
     rng = np.random.default_rng(stable_seed(seed, record.image_file))
+    hard_rng = np.random.default_rng(stable_seed(seed, record.image_file, "hard"))
     stem = record.image_file.rsplit(".", 1)[0]
     out: list[Sample] = []
-    for obj in record.objects:
+    for position, obj in enumerate(record.objects):
         positive, negatives, ious = label_regions(regions, obj.box_xyxy)
         if positive is None or len(negatives) == 0:
             continue
+        same_kind = (same_kind_regions(record, regions, position, negatives)
+                     if hard_negatives > 0 else negatives[:0])
         infos = obj.extra.get("instruction_info") or []
         for k, instruction in enumerate(obj.instructions):
             info = dict(infos[k]) if k < len(infos) and isinstance(infos[k], dict) else {}
-            for cand, label in ((positive, 1), (int(rng.choice(negatives)), 0)):
+            negative = int(rng.choice(negatives))
+            if len(same_kind) and hard_rng.random() < hard_negatives:
+                negative = int(hard_rng.choice(same_kind))
+            for cand, label in ((positive, 1), (negative, 0)):
                 out.append(Sample(
                     id=f"{stem}-o{obj.index}-i{k}-r{cand}", image_file=record.image_file,
                     object_index=obj.index, instruction_index=k, instruction=instruction,

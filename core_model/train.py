@@ -54,6 +54,7 @@ class TrainConfig:
     sizes: dict[str, int | str | None] = field(
         default_factory=lambda: {"train": "paper", "validation": "paper", "test": "paper"})
     context_fraction: float = 1.0  # 0.5: ablation (iii), half the context regions
+    hard_negatives: float = 0.0    # train split: chance a negative is another object of its kind
     data_seed: int = 0
     features_dir: str | None = None
     init: str | None = None       # a pretraining run or checkpoint to start from
@@ -204,7 +205,8 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
     datasets = {split: MLUFIDataset(data, split, model_config, tokenizer,
                                     size=cfg.sizes.get(split, "paper"), seed=cfg.data_seed,
                                     features_dir=cfg.features_dir, progress=progress and rank == 0,
-                                    context_fraction=cfg.context_fraction)
+                                    context_fraction=cfg.context_fraction,
+                                    hard_negatives=cfg.hard_negatives if split == "train" else 0)
                 for split in ("train", "validation", "test")}
     if cfg.freeze_region_encoder and model_config.region_features == "cnn":
         for dataset in datasets.values():

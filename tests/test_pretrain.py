@@ -7,11 +7,14 @@ import pytest
 import torch
 
 from core_model import make_config
+from core_model.boxes import iou_matrix
 from core_model.ipot import cosine_cost, ipot, ot_distance
 from core_model.pretrain import (
     PretrainConfig,
+    PretrainCorpus,
     augment_crops,
     detector_accuracy,
+    itm_negative,
     mask_regions,
     mask_tokens,
     pretrain,
@@ -97,6 +100,30 @@ def test_each_pretraining_loss_is_finite_and_falls(corpus, tmp_path, task):
               for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert all(np.isfinite(losses))
     assert np.mean(losses[-2:]) < losses[0], losses
+
+
+def test_itm_negatives_never_pair_a_description_with_its_own_scene(corpus, tokenizer):
+    pairs = PretrainCorpus([corpus], make_config("demo", **MICRO), tokenizer, progress=False)
+    rng = np.random.default_rng(0)
+    descriptions = [p for p in pairs.pairs if not p.referred]
+    instructions = [p for p in pairs.pairs if p.referred]
+    assert descriptions and instructions
+    always_same_image = PretrainConfig(itm_hard_negatives=1.0)
+    for p in descriptions:
+        assert itm_negative(pairs, p, always_same_image, rng)[0] != p.image
+    on_objects = PretrainConfig(itm_hard_negatives=1.0, itm_object_negatives=True)
+    same_image = 0
+    for p in instructions:
+        for cfg in (always_same_image, on_objects):
+            image, region = itm_negative(pairs, p, cfg, rng)
+            if image != p.image:
+                continue
+            same_image += 1
+            boxes = pairs.images[image].boxes
+            assert iou_matrix(boxes[[region]], boxes[[p.target]])[0, 0] < 0.3
+            if cfg.itm_object_negatives:
+                assert pairs.soft_labels[image][region, 1:].max() >= 0.5
+    assert same_image > len(instructions)
 
 
 def test_crop_augmentation_without_jitter_only_mirrors():

@@ -46,6 +46,26 @@ def test_each_instruction_gives_one_positive_and_one_negative():
     assert all(s.object_index == 0 for s in image_samples(rec, regions[[0, 2]], seed=0))
 
 
+def test_hard_negatives_draw_the_other_object_of_the_same_kind_and_leave_the_rest():
+    rec = record([[0, 0, 50, 50], [100, 100, 160, 160], [0, 120, 60, 190]],
+                 instructions=("a", "b", "c", "d"))
+    for obj, kind in zip(rec.objects, ("cup", "cup", "book"), strict=True):
+        obj.extra["kind"] = kind
+    regions = np.array([[1, 1, 50, 50], [100, 100, 158, 160], [0, 121, 60, 190],
+                        [60, 0, 90, 40], [170, 0, 199, 30]], np.float32)
+    uniform = image_samples(rec, regions, seed=3)
+    hard = image_samples(rec, regions, seed=3, hard_negatives=1.0)
+    assert image_samples(rec, regions, seed=3, hard_negatives=0.0) == uniform
+    negatives = {s.pair: s.cand_idx for s in hard if s.label == 0}
+    for s in hard:
+        if s.label == 0 and s.object_index in (0, 1):     # a cup: the other cup's region
+            assert s.cand_idx == 1 - s.object_index
+    assert [s for s in hard if s.object_index == 2] == [s for s in uniform if s.object_index == 2]
+    assert sum(s.label for s in hard) == len(hard) // 2 == len(negatives)
+    # the uniform draw mostly picks background or the book for a cup: the option changes that
+    assert any(s.cand_idx not in (0, 1) for s in uniform if s.label == 0 and s.object_index < 2)
+
+
 def test_subsampling_keeps_whole_pairs_and_warns_when_short():
     rec = record([[0, 0, 50, 50], [100, 100, 160, 160]], instructions=("a", "b", "c"))
     regions = np.array([[1, 1, 50, 50], [100, 100, 158, 160], [60, 0, 90, 40]], np.float32)
