@@ -11,9 +11,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .boxes import iou_matrix
 from .pfnpic import ImageRecord
-from .samples import Sample
+from .samples import Sample, region_owners
 
 
 @torch.inference_mode()
@@ -74,9 +73,8 @@ def candidate_group(sample: Sample, record: ImageRecord) -> str:
     Negatives of the first kind need the words; the last only objectness."""
     if sample.label == 1:
         return "the target"
-    iou = iou_matrix(np.asarray([sample.cand_box], np.float32), record.gt_boxes)[0]
-    j = int(iou.argmax()) if len(iou) else -1
-    if j < 0 or iou[j] < 0.5:
+    j = int(region_owners(record, np.asarray([sample.cand_box], np.float32))[0])
+    if j < 0:
         return "background or part"
     kind = record.objects[j].extra.get("kind")
     if kind is None:

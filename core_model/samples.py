@@ -62,19 +62,26 @@ def label_regions(regions: np.ndarray, gt_box: np.ndarray) -> tuple[int | None, 
     return positive, np.where(ious < NEGATIVE_IOU)[0], ious
 
 
-def same_kind_regions(record: ImageRecord, regions: np.ndarray, target: int,
-                      negatives: np.ndarray) -> np.ndarray:
-    """The negatives that mostly cover (IoU >= 0.5) another object of the target's kind: the
-    ones only the instruction's location or relation words tell apart. Empty where the data
-    names no kinds (real PFN-PIC)."""
-    kind = record.objects[target].extra.get("kind")
-    if kind is None or len(negatives) == 0:
-        return negatives[:0]
-    iou = iou_matrix(regions[negatives], record.gt_boxes)
+def region_owners(record: ImageRecord, regions: np.ndarray) -> np.ndarray:
+    """[K] index into record.objects of the object each region mostly covers (IoU >= 0.5), or
+    -1 for background and parts."""
+    if not record.objects or len(regions) == 0:
+        return np.full(len(regions), -1)
+    iou = iou_matrix(regions, record.gt_boxes)
     owner = iou.argmax(1)
-    same = np.array([iou[i, j] >= 0.5 and j != target and record.objects[j].extra.get("kind") == kind
-                     for i, j in enumerate(owner)], dtype=bool)
-    return negatives[same]
+    return np.where(iou[np.arange(len(regions)), owner] >= 0.5, owner, -1)
+
+
+def same_kind_regions(record: ImageRecord, owners: np.ndarray, target: int,
+                      negatives: np.ndarray) -> np.ndarray:
+    """The negatives on another object of the target's kind (`owners` from `region_owners`):
+    the ones only the instruction's location or relation words tell apart. Empty where the data
+    names no kinds (real PFN-PIC)."""
+    kinds = [o.extra.get("kind") for o in record.objects]
+    if kinds[target] is None:
+        return negatives[:0]
+    same = [o >= 0 and o != target and kinds[o] == kinds[target] for o in owners[negatives]]
+    return negatives[np.array(same, dtype=bool)]
 
 
 def image_samples(record: ImageRecord, regions: np.ndarray, seed: int = 0,
@@ -88,13 +95,14 @@ def image_samples(record: ImageRecord, regions: np.ndarray, seed: int = 0,
     rng = np.random.default_rng(stable_seed(seed, record.image_file))
     hard_rng = np.random.default_rng(stable_seed(seed, record.image_file, "hard"))
     stem = record.image_file.rsplit(".", 1)[0]
+    owners = region_owners(record, regions) if hard_negatives > 0 else None
     out: list[Sample] = []
     for position, obj in enumerate(record.objects):
         positive, negatives, ious = label_regions(regions, obj.box_xyxy)
         if positive is None or len(negatives) == 0:
             continue
-        same_kind = (same_kind_regions(record, regions, position, negatives)
-                     if hard_negatives > 0 else negatives[:0])
+        same_kind = (same_kind_regions(record, owners, position, negatives)
+                     if owners is not None else negatives[:0])
         infos = obj.extra.get("instruction_info") or []
         for k, instruction in enumerate(obj.instructions):
             info = dict(infos[k]) if k < len(infos) and isinstance(infos[k], dict) else {}
