@@ -33,6 +33,8 @@ class ModelConfig:
     cnn_channels: list[int] = field(default_factory=lambda: [32, 64, 128, 128])
     share_target_embedder: bool = True    # the target uses the context embedder's weights
     image_combine_projection: bool = True  # projection after feature + location are combined
+    location_bands: int = 0               # > 0: also sin/cos of the box centre at this many
+    #                                       frequencies, so attention can score relative position
     # which network: Target-dependent UNITER or one of Table II's comparisons
     architecture: str = "td-uniter"       # "td-uniter", "late-fusion" or "mtcm"
     # head
@@ -54,6 +56,8 @@ class ModelConfig:
         if self.max_text_len > self.max_positions:
             raise ValueError(f"max_text_len {self.max_text_len} exceeds max_positions "
                              f"{self.max_positions}")
+        if not 0 <= self.location_bands <= 16:
+            raise ValueError(f"location_bands must be 0 to 16, not {self.location_bands}")
         if self.max_text_len < 3:
             raise ValueError("max_text_len must leave room for [CLS], one piece and [SEP]")
 

@@ -83,16 +83,32 @@ class TextEmbedder(nn.Module):
         return self.dropout(self.norm(x))
 
 
+def location_encoding(location: torch.Tensor, bands: int) -> torch.Tensor:
+    """[R, 7] -> [R, 7 + 4 * bands]: the 7-d box, then sin and cos of its centre at frequencies
+    pi * 2^k. A linear map of raw coordinates lets attention compare two regions only through
+    products x_i * x_j; the sines add cos(w (x_i - x_j)), a function of their offset, which is
+    what "beside", "below" and "closest to the left edge" are about."""
+    if bands == 0:
+        return location
+    centre = torch.stack([(location[:, 0] + location[:, 2]) / 2,
+                          (location[:, 1] + location[:, 3]) / 2], dim=1)
+    angles = centre[:, :, None] * (math.pi * 2.0 ** torch.arange(bands, dtype=location.dtype,
+                                                                  device=location.device))
+    return torch.cat([location, angles.sin().flatten(1), angles.cos().flatten(1)], dim=1)
+
+
 class ImageEmbedder(nn.Module):
-    """Region feature and 7-d location, each projected and normalised, combined, projected,
-    then the token type (context or target) added and normalised."""
+    """Region feature and location (7-d, with `location_bands` its centre's sines too), each
+    projected and normalised, combined, projected, then the token type (context or target) added
+    and normalised."""
 
     def __init__(self, config: ModelConfig):
         super().__init__()
         h, eps = config.hidden_size, config.layer_norm_eps
+        self.bands = config.location_bands
         self.feature = nn.Linear(config.feature_dim, h)
         self.feature_norm = nn.LayerNorm(h, eps=eps)
-        self.location = nn.Linear(7, h)
+        self.location = nn.Linear(7 + 4 * config.location_bands, h)
         self.location_norm = nn.LayerNorm(h, eps=eps)
         self.combine = nn.Linear(h, h) if config.image_combine_projection else nn.Identity()
         self.norm = nn.LayerNorm(h, eps=eps)
@@ -100,6 +116,7 @@ class ImageEmbedder(nn.Module):
 
     def project(self, features: torch.Tensor, location: torch.Tensor) -> torch.Tensor:
         """Per unique region: [R, D], [R, 7] -> [R, H], before the token type is known."""
+        location = location_encoding(location, self.bands).to(self.location.weight.dtype)
         return self.combine(self.feature_norm(self.feature(features))
                             + self.location_norm(self.location(location)))
 

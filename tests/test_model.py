@@ -175,13 +175,35 @@ def test_tiny_model_overfits_a_handful_of_samples():
 
 
 @pytest.mark.parametrize("overrides", [{"share_target_embedder": False}, {"head_source": "target"},
-                                       {"image_combine_projection": False}])
+                                       {"image_combine_projection": False},
+                                       {"location_bands": 4}])
 def test_model_variants_run_and_count_their_parameters(overrides):
     base = TargetDependentUniter(make_config("tiny"))
     model = TargetDependentUniter(make_config("tiny", **overrides)).eval()
     out = model(make_batch(model), output_attentions=True)
     assert out.logits.shape == (3, 2) and torch.isfinite(out.logits).all()
     assert model.num_parameters() != base.num_parameters() or "head_source" in overrides
+
+
+def test_location_bands_make_attention_see_offsets():
+    """With the centre's sines, the location code of two boxes has a dot product that depends
+    on their offset alone (cos w(x_i - x_j) summed), so shifting both leaves it unchanged;
+    the 7-d box alone cannot do that."""
+    from core_model.model import location_encoding
+
+    def box(x, y):
+        return torch.tensor([[x, y, x + 0.1, y + 0.1, 0.1, 0.1, 0.01]], dtype=torch.float64)
+
+    def offset_score(a, b, bands):
+        return float((location_encoding(a, bands)[:, 7:] * location_encoding(b, bands)[:, 7:]).sum())
+
+    assert location_encoding(box(0.2, 0.3), 0).shape == (1, 7)
+    assert location_encoding(box(0.2, 0.3), 3).shape == (1, 19)
+    near = offset_score(box(0.2, 0.3), box(0.25, 0.3), 3)
+    assert near == pytest.approx(offset_score(box(0.6, 0.1), box(0.65, 0.1), 3))
+    assert near > offset_score(box(0.2, 0.3), box(0.7, 0.3), 3)
+    with pytest.raises(ValueError, match="location_bands"):
+        make_config("tiny", location_bands=-1)
 
 
 def test_text_side_starts_from_minilm(tokenizer):
