@@ -8,6 +8,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from .cli_pretrain import parse_mix
 from .experiment import METHODS, ExperimentConfig, run_table2
 
 
@@ -24,6 +25,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch-size", type=int, default=d.batch_size)
     p.add_argument("--lr", type=float, default=d.lr)
     p.add_argument("--pretrain-steps", type=int, default=d.pretrain_steps)
+    p.add_argument("--pretrain-mix",
+                   default=",".join(f"{k}:{v:g}" for k, v in d.pretrain_mix.items()),
+                   help="pretraining tasks and ratios, as tdu pretrain --mix")
+    p.add_argument("--itm-hard-negatives", type=float, default=d.itm_hard_negatives,
+                   help="share of ITM negatives from the pair's own image (1 grounds best: "
+                        "docs/results.md)")
+    p.add_argument("--ot-weight", type=float, default=d.ot_weight)
     p.add_argument("--detector-steps", type=int, default=d.detector_steps)
     p.add_argument("--domain-detector-steps", type=int, default=d.domain_detector_steps)
     p.add_argument("--eval-every", type=int, default=d.eval_every)
@@ -65,6 +73,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = replace(ExperimentConfig(), domains=domains, seeds=args.seeds,
                   config=args.config, methods=methods, steps=args.steps,
                   batch_size=args.batch_size, lr=args.lr, pretrain_steps=args.pretrain_steps,
+                  pretrain_mix=parse_mix(args.pretrain_mix),
+                  itm_hard_negatives=args.itm_hard_negatives, ot_weight=args.ot_weight,
                   detector_steps=args.detector_steps,
                   domain_detector_steps=args.domain_detector_steps, eval_every=args.eval_every,
                   augment_detector=args.augment_detector,

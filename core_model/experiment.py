@@ -73,8 +73,24 @@ class ExperimentConfig:
     detector_steps: int = 800         # the generic detector, on the pretraining corpus
     domain_detector_steps: int = 300  # its fine-tuning on one domain's train split
     pretrain_steps: int = 1_500
+    pretrain_mix: dict[str, float] = field(default_factory=lambda: {
+        k: w for k, w in PretrainConfig().mix.items() if k != "rac"})
+    itm_hard_negatives: float = PretrainConfig.itm_hard_negatives  # 1: every matching negative
+    #                                  from the pair's own image (results.md, H9: what grounds)
+    ot_weight: float = PretrainConfig.ot_weight
     augment_detector: bool = False    # RAC with random flip, shift, scale and brightness
     workers: int = 2
+
+
+def pretraining_text(cfg: ExperimentConfig) -> str:
+    """The pretraining recipe in words, for the report."""
+    tasks = ", ".join(f"{k.upper()} {w:g}" for k, w in cfg.pretrain_mix.items())
+    text = f"tasks mixed {tasks}"
+    if "itm" in cfg.pretrain_mix:
+        text += (f"; ITM negatives {cfg.itm_hard_negatives:.0%} from the pair's own image, the "
+                 "rest from another image; " + (f"OT weight {cfg.ot_weight:g}" if cfg.ot_weight
+                                                 else "no OT"))
+    return text
 
 
 def ensure_data(path: Path, domain: str, images: int, seed: int, workers: int) -> Path:
@@ -174,8 +190,8 @@ def shared_stages(cfg: ExperimentConfig, progress: bool) -> dict[str, dict]:
         steps=cfg.detector_steps, batch_size=cfg.batch_size, lr=1e-3, mix={"rac": 1},
         augment=cfg.augment_detector), progress)}
     stages["pretraining"] = ensure_pretrained(pre, corpus, cfg.config, PretrainConfig(
-        steps=cfg.pretrain_steps, batch_size=cfg.batch_size,
-        mix={k: w for k, w in PretrainConfig().mix.items() if k != "rac"}, init=str(detector),
+        steps=cfg.pretrain_steps, batch_size=cfg.batch_size, mix=dict(cfg.pretrain_mix),
+        itm_hard_negatives=cfg.itm_hard_negatives, ot_weight=cfg.ot_weight, init=str(detector),
         freeze_region_encoder=True), progress)
     return stages
 
@@ -262,7 +278,7 @@ def write_report(cfg: ExperimentConfig, summaries: dict, stages: dict[str, dict]
              f"1. *Detector*: the region CNN learns object kinds and colours (RAC) on separately "
              f"generated scenes of {', '.join(cfg.pretrain_images)}, {cfg.detector_steps} steps "
              f"({stages['generic detector']['wall_seconds'] / 60:.1f} min).",
-             f"2. *Pretraining*: MLM, MRFR, MRC and ITM with OT on that detector's fixed "
+             f"2. *Pretraining*: {pretraining_text(cfg)} on that detector's fixed "
              f"features, the same scenes, {cfg.pretrain_steps} steps "
              f"({stages['pretraining']['wall_seconds'] / 60:.1f} min).",
              f"3. *Detector fine-tuning on each dataset*: RAC again on the domain's train split, "

@@ -39,7 +39,9 @@ def test_table2_runs_every_method_and_writes_the_report(tmp_path, monkeypatch):
     assert sorted(p.stat().st_mtime for p in (tmp_path / "runs").rglob("summary.json")) == finished
     assert text.count("<!-- table2:start -->") == 1
     assert report.read_text().count("<!-- table2:start -->") == 1
-    for changed in (replace(cfg, augment_detector=True), replace(cfg, lr=1e-3)):
+    assert "ITM negatives 50% from the pair's own image" in text
+    for changed in (replace(cfg, augment_detector=True), replace(cfg, lr=1e-3),
+                    replace(cfg, itm_hard_negatives=1.0), replace(cfg, pretrain_mix={"itm": 1})):
         with pytest.raises(ValueError, match="other settings"):
             run_table2(changed, "tdu experiment table2 (test)", progress=False)
     assert sorted(p.stat().st_mtime for p in (tmp_path / "runs").rglob("summary.json")) == finished
