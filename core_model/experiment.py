@@ -73,11 +73,12 @@ class ExperimentConfig:
     detector_steps: int = 800         # the generic detector, on the pretraining corpus
     domain_detector_steps: int = 300  # its fine-tuning on one domain's train split
     pretrain_steps: int = 1_500
-    pretrain_mix: dict[str, float] = field(default_factory=lambda: {
-        k: w for k, w in PretrainConfig().mix.items() if k != "rac"})
-    itm_hard_negatives: float = PretrainConfig.itm_hard_negatives  # 1: every matching negative
-    #                                  from the pair's own image (results.md, H9: what grounds)
-    ot_weight: float = PretrainConfig.ot_weight
+    # Matching alone, every negative from the pair's own image, no OT: the recipe that teaches
+    # grounding here (docs/results.md, H9). UNITER's four tasks, as Table II first ran them:
+    # pretrain_mix {"itm": 2, "mlm": 2, "mrfr": 1, "mrc": 1}, itm_hard_negatives 0.5, ot_weight 0.1.
+    pretrain_mix: dict[str, float] = field(default_factory=lambda: {"itm": 1})
+    itm_hard_negatives: float = 1.0
+    ot_weight: float = 0.0
     augment_detector: bool = False    # RAC with random flip, shift, scale and brightness
     workers: int = 2
 
@@ -85,11 +86,13 @@ class ExperimentConfig:
 def pretraining_text(cfg: ExperimentConfig) -> str:
     """The pretraining recipe in words, for the report."""
     tasks = ", ".join(f"{k.upper()} {w:g}" for k, w in cfg.pretrain_mix.items())
-    text = f"tasks mixed {tasks}"
+    text = f"tasks mixed {tasks}" if len(cfg.pretrain_mix) > 1 else f"{tasks.split()[0]} alone"
     if "itm" in cfg.pretrain_mix:
-        text += (f"; ITM negatives {cfg.itm_hard_negatives:.0%} from the pair's own image, the "
-                 "rest from another image; " + (f"OT weight {cfg.ot_weight:g}" if cfg.ot_weight
-                                                 else "no OT"))
+        share = cfg.itm_hard_negatives
+        text += (" (" + ("every ITM negative from the pair's own image" if share == 1 else
+                         f"ITM negatives {share:.0%} from the pair's own image, the rest from "
+                         "another image")
+                 + ", " + (f"OT weight {cfg.ot_weight:g}" if cfg.ot_weight else "no OT") + ")")
     return text
 
 

@@ -39,9 +39,9 @@ def test_table2_runs_every_method_and_writes_the_report(tmp_path, monkeypatch):
     assert sorted(p.stat().st_mtime for p in (tmp_path / "runs").rglob("summary.json")) == finished
     assert text.count("<!-- table2:start -->") == 1
     assert report.read_text().count("<!-- table2:start -->") == 1
-    assert "ITM negatives 50% from the pair's own image" in text
+    assert "ITM alone (every ITM negative from the pair's own image, no OT)" in text
     for changed in (replace(cfg, augment_detector=True), replace(cfg, lr=1e-3),
-                    replace(cfg, itm_hard_negatives=1.0), replace(cfg, pretrain_mix={"itm": 1})):
+                    replace(cfg, itm_hard_negatives=0.5), replace(cfg, pretrain_mix={"itm": 2, "mlm": 1})):
         with pytest.raises(ValueError, match="other settings"):
             run_table2(changed, "tdu experiment table2 (test)", progress=False)
     assert sorted(p.stat().st_mtime for p in (tmp_path / "runs").rglob("summary.json")) == finished
