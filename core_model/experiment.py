@@ -86,7 +86,8 @@ class ExperimentConfig:
 def pretraining_text(cfg: ExperimentConfig) -> str:
     """The pretraining recipe in words, for the report."""
     tasks = ", ".join(f"{k.upper()} {w:g}" for k, w in cfg.pretrain_mix.items())
-    text = f"tasks mixed {tasks}" if len(cfg.pretrain_mix) > 1 else f"{tasks.split()[0]} alone"
+    text = (f"tasks mixed {tasks}" if len(cfg.pretrain_mix) > 1
+            else f"{next(iter(cfg.pretrain_mix)).upper()} alone")
     if "itm" in cfg.pretrain_mix:
         share = cfg.itm_hard_negatives
         text += (" (" + ("every ITM negative from the pair's own image" if share == 1 else
