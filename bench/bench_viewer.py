@@ -107,6 +107,10 @@ def main() -> None:
         scene = Scene(boxes=boxes, image=image)
         times, cpu, scoring, _ = time_page(server, demo, scene, texts)
         report("demo (256/4/2, CNN crops), fp32", times, cpu, scoring)
+        torch.manual_seed(0)
+        demo = Scorer(TargetDependentUniter(make_config("demo", geometry_bias=True)), tokenizer)
+        times, cpu, scoring, _ = time_page(server, demo, scene, texts)
+        report("demo with the geometry bias, fp32", times, cpu, scoring)
 
         torch.manual_seed(0)
         paper_model = TargetDependentUniter(make_config("paper"))

@@ -20,6 +20,7 @@ from .evaluate import (
     prediction_records,
     write_predictions,
 )
+from .paths import BUNDLED_DEMO
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -32,7 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--features", default=None, help="folder of per-image .npz region features")
     p.add_argument("--predictions", default=None,
                    help="where to write the per-sample JSON lines (default: "
-                        "CHECKPOINT/predictions-SPLIT.jsonl)")
+                        "CHECKPOINT/predictions-SPLIT.jsonl; for the shipped demo model, "
+                        "./predictions-SPLIT.jsonl, so the package folder stays as installed)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
 
 
@@ -46,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     metrics = confusion(labels, probs > 0.5)
     by_kind = accuracy_by_kind(dataset.samples, probs)
     by_candidate = accuracy_by_candidate(dataset.samples, probs, dataset.records)
-    path = Path(args.predictions or Path(args.checkpoint) / f"predictions-{args.split}.jsonl")
+    path = Path(args.predictions or default_predictions_path(Path(args.checkpoint), args.split))
     write_predictions(path, prediction_records(dataset.samples, probs, args.split,
                                                str(args.checkpoint)))
     if args.json:
@@ -56,3 +58,10 @@ def run(args: argparse.Namespace) -> int:
         print(format_report(metrics, by_kind, by_candidate))
         print(f"predictions: {path}")
     return 0
+
+
+def default_predictions_path(checkpoint: Path, split: str) -> Path:
+    """Next to the checkpoint, except the shipped one: the installed package is not a run
+    folder, and may not be writable."""
+    folder = Path.cwd() if checkpoint.resolve() == BUNDLED_DEMO.resolve() else checkpoint
+    return folder / f"predictions-{split}.jsonl"

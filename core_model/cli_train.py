@@ -61,6 +61,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hard-negatives", type=float, default=d.hard_negatives,
                    help="chance that a training pair's negative is another object of the "
                         "target's kind, where the data names kinds (default 0: uniform)")
+    p.add_argument("--geometry-lr-scale", type=float, default=d.geometry_lr_scale,
+                   help="learning-rate multiplier for the geometry bias (--set geometry_bias=true),"
+                        " which starts at zero when grown on an --init without it")
     p.add_argument("--features", default=None, help="folder of per-image .npz region features")
     p.add_argument("--init", default=None, help="pretraining run or checkpoint to start from")
     p.add_argument("--region-encoder", default=None, metavar="RUN",
@@ -89,7 +92,9 @@ def run(args: argparse.Namespace) -> int:
                       freeze_region_encoder=args.freeze_region_encoder, per_image=args.per_image,
                       sizes=parse_sizes(args.sizes), data_seed=args.data_seed,
                       context_fraction=args.context_fraction,
-                      hard_negatives=args.hard_negatives, features_dir=args.features, init=args.init,
+                      hard_negatives=args.hard_negatives,
+                      geometry_lr_scale=args.geometry_lr_scale, features_dir=args.features,
+                      init=args.init,
                       region_encoder_init=args.region_encoder)
     if args.seeds == 1:
         summary = train(args.data, args.out, model_config, cfg, resume=args.resume,

@@ -35,6 +35,8 @@ class ModelConfig:
     image_combine_projection: bool = True  # projection after feature + location are combined
     location_bands: int = 0               # > 0: also sin/cos of the box centre at this many
     #                                       frequencies, so attention can score relative position
+    geometry_bias: bool = False           # an attention bias between two regions from their
+    #                                       relative boxes, per layer and head (model.py)
     # which network: Target-dependent UNITER or one of Table II's comparisons
     architecture: str = "td-uniter"       # "td-uniter", "late-fusion" or "mtcm"
     # head
@@ -58,6 +60,9 @@ class ModelConfig:
                              f"{self.max_positions}")
         if not 0 <= self.location_bands <= 16:
             raise ValueError(f"location_bands must be 0 to 16, not {self.location_bands}")
+        if self.geometry_bias and self.architecture != "td-uniter":
+            raise ValueError(f"geometry_bias needs the td-uniter sequence layout, not "
+                             f"{self.architecture!r}")
         if self.max_text_len < 3:
             raise ValueError("max_text_len must leave room for [CLS], one piece and [SEP]")
 

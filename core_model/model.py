@@ -97,6 +97,58 @@ def location_encoding(location: torch.Tensor, bands: int) -> torch.Tensor:
     return torch.cat([location, angles.sin().flatten(1), angles.cos().flatten(1)], dim=1)
 
 
+def relative_geometry(location: torch.Tensor) -> torch.Tensor:
+    """[B, M, 7] boxes -> [B, M, M, 9]: how box j (key) sits relative to box i (query): centre
+    offset; the gap from i's right edge to j's left, from j's right edge to i's left, and the
+    same below and above (positive where j lies wholly on that side); log size ratios; overlap
+    as intersection over j's area. Lengths are scaled by 8, so a tenth of the image is near 1."""
+    x1, y1, x2, y2, w, h = (location[..., k] for k in range(6))
+    cx, cy = (x1 + x2) / 2, (y1 + y2) / 2
+
+    def pair(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:  # b_j - a_i
+        return b[:, None, :] - a[:, :, None]
+
+    overlap_w = (torch.minimum(x2[:, :, None], x2[:, None]) -
+                 torch.maximum(x1[:, :, None], x1[:, None])).clamp(min=0)
+    overlap_h = (torch.minimum(y2[:, :, None], y2[:, None]) -
+                 torch.maximum(y1[:, :, None], y1[:, None])).clamp(min=0)
+    eps = 1e-4
+    return torch.stack([8 * pair(cx, cx), 8 * pair(cy, cy),
+                        8 * pair(x2, x1), -8 * pair(x1, x2),
+                        8 * pair(y2, y1), -8 * pair(y1, y2),
+                        pair(w.clamp(min=eps).log(), w.clamp(min=eps).log()),
+                        pair(h.clamp(min=eps).log(), h.clamp(min=eps).log()),
+                        overlap_w * overlap_h / (w * h).clamp(min=eps)[:, None]], dim=-1)
+
+
+class GeometryBias(nn.Module):
+    """An attention logit bias between two regions, a small MLP of their relative boxes with one
+    output per layer and head (as relation networks and spatial-aware VL transformers do). A
+    linear box code lets attention compare two positions only through products of coordinates;
+    this bias can make a head look only at regions to the right of, below or near its query,
+    which "the rightmost banana" and "the cup beside the bowl" are about. Its last layer starts
+    at zero, so a model grown from one without it starts out computing the same function."""
+
+    def __init__(self, config: ModelConfig, hidden: int = 64):
+        super().__init__()
+        self.num_layers, self.num_heads = config.num_layers, config.num_heads
+        self.mlp = nn.Sequential(nn.Linear(9, hidden), nn.GELU(),
+                                 nn.Linear(hidden, config.num_layers * config.num_heads))
+
+    def zero_output(self) -> None:
+        nn.init.zeros_(self.mlp[-1].weight)
+        nn.init.zeros_(self.mlp[-1].bias)
+
+    def forward(self, region_loc: torch.Tensor, text_len: int) -> torch.Tensor:
+        """[B, M, 7] boxes of the target and context tokens -> [layers, B, heads, L, L] with
+        L = text_len + M; zero wherever a word piece is the query or the key."""
+        geometry = relative_geometry(region_loc.float()).to(self.mlp[0].weight.dtype)
+        bias = self.mlp(geometry).permute(3, 0, 1, 2)                # [layers * heads, B, M, M]
+        bias = F.pad(bias, (text_len, 0, text_len, 0))
+        b, length = bias.shape[1], bias.shape[-1]
+        return bias.view(self.num_layers, self.num_heads, b, length, length).transpose(1, 2)
+
+
 class ImageEmbedder(nn.Module):
     """Region feature and location (7-d, with `location_bands` its centre's sines too), each
     projected and normalised, combined, projected, then the token type (context or target) added
@@ -134,11 +186,14 @@ class SelfAttention(nn.Module):
         self.out = nn.Linear(config.hidden_size, config.hidden_size)
         self.attention_dropout = nn.Dropout(config.attention_dropout)
 
-    def forward(self, x: torch.Tensor, key_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, x: torch.Tensor, key_mask: torch.Tensor,
+                bias: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         b, length, h = x.shape
         q, k, v = (t.view(b, length, self.num_heads, h // self.num_heads).transpose(1, 2)
                    for t in self.qkv(x).split(h, dim=2))
         scores = (q @ k.transpose(-2, -1)) / math.sqrt(h // self.num_heads)
+        if bias is not None:
+            scores = scores + bias.to(scores.dtype)
         scores = scores.masked_fill(~key_mask[:, None, None, :], float("-inf"))
         probs = scores.softmax(dim=-1)
         y = (self.attention_dropout(probs) @ v).transpose(1, 2).reshape(b, length, h)
@@ -158,8 +213,9 @@ class TransformerLayer(nn.Module):
         self.ffn_norm = nn.LayerNorm(config.hidden_size, eps=eps)
         self.dropout = nn.Dropout(config.dropout)
 
-    def forward(self, x: torch.Tensor, key_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        a, probs = self.attention(x, key_mask)
+    def forward(self, x: torch.Tensor, key_mask: torch.Tensor,
+                bias: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        a, probs = self.attention(x, key_mask, bias)
         x = self.attention_norm(x + self.dropout(a))
         x = self.ffn_norm(x + self.dropout(self.ffn_out(F.gelu(self.ffn_in(x)))))
         return x, probs
@@ -182,9 +238,12 @@ class TargetDependentUniter(nn.Module):
         self.separate_target_embedder = (None if config.share_target_embedder
                                          else ImageEmbedder(config))
         self.layers = nn.ModuleList(TransformerLayer(config) for _ in range(config.num_layers))
+        self.geometry_bias = GeometryBias(config) if config.geometry_bias else None
         self.pooler = nn.Linear(config.hidden_size, config.hidden_size)
         self.classifier = nn.Linear(config.hidden_size, config.num_labels)
         self.apply(self._init_weights)
+        if self.geometry_bias is not None:
+            self.geometry_bias.zero_output()
 
     @staticmethod
     def _init_weights(module: nn.Module) -> None:
@@ -228,9 +287,14 @@ class TargetDependentUniter(nn.Module):
                ) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, ...] | None]:
         """Final hidden states [B, L, H], key mask [B, L], per-layer attention (on request)."""
         x, key_mask = self.embed(batch, features)
+        biases = [None] * len(self.layers)
+        if self.geometry_bias is not None:
+            boxes = torch.cat([batch.region_loc[batch.target_index][:, None],
+                               batch.region_loc[batch.context_index]], dim=1)
+            biases = self.geometry_bias(boxes, batch.input_ids.shape[1])
         attentions = []
-        for layer in self.layers:
-            x, probs = layer(x, key_mask)
+        for layer, bias in zip(self.layers, biases, strict=True):
+            x, probs = layer(x, key_mask, bias)
             if output_attentions:
                 attentions.append(probs)
         return x, key_mask, tuple(attentions) if output_attentions else None

@@ -55,6 +55,8 @@ class TrainConfig:
         default_factory=lambda: {"train": "paper", "validation": "paper", "test": "paper"})
     context_fraction: float = 1.0  # 0.5: ablation (iii), half the context regions
     hard_negatives: float = 0.0    # train split: chance a negative is another object of its kind
+    geometry_lr_scale: float = 1.0  # learning-rate multiplier for the geometry bias, which starts
+    #                                 at zero when grown on an --init that lacks it
     data_seed: int = 0
     features_dir: str | None = None
     init: str | None = None       # a pretraining run or checkpoint to start from
@@ -71,13 +73,20 @@ def learning_rate(step: int, cfg: TrainConfig) -> float:
 
 
 def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
-    """AdamW; no weight decay on biases, LayerNorms and other 1-d parameters."""
-    params = [p for p in model.parameters() if p.requires_grad]
-    decay = [p for p in params if p.ndim >= 2]
-    no_decay = [p for p in params if p.ndim < 2]
-    return torch.optim.AdamW([{"params": decay, "weight_decay": cfg.weight_decay},
-                              {"params": no_decay, "weight_decay": 0.0}],
-                             lr=cfg.lr, betas=cfg.betas, eps=cfg.eps, fused=True)
+    """AdamW; no weight decay on biases, LayerNorms and other 1-d parameters; the geometry
+    bias's own learning rate scaled by cfg.geometry_lr_scale (`lr_scale` of its groups)."""
+    geometry = {id(p) for p in model.geometry_bias.parameters()} \
+        if getattr(model, "geometry_bias", None) is not None else set()
+    groups = []
+    for scale, chosen in ((1.0, lambda p: id(p) not in geometry),
+                          (getattr(cfg, "geometry_lr_scale", 1.0), lambda p: id(p) in geometry)):
+        params = [p for p in model.parameters() if p.requires_grad and chosen(p)]
+        groups += [{"params": [p for p in params if p.ndim >= 2], "weight_decay": cfg.weight_decay,
+                    "lr_scale": scale},
+                   {"params": [p for p in params if p.ndim < 2], "weight_decay": 0.0,
+                    "lr_scale": scale}]
+    return torch.optim.AdamW([g for g in groups if g["params"]], lr=cfg.lr, betas=cfg.betas,
+                             eps=cfg.eps, fused=True)
 
 
 def set_region_encoder_frozen(model: TargetDependentUniter, frozen: bool) -> None:
@@ -155,20 +164,29 @@ def region_encoder_from(model: TargetDependentUniter, path: str | Path) -> None:
     model.region_encoder.load_state_dict(source.region_encoder.state_dict())
 
 
+# Config switches whose modules a model may add on top of an --init that lacks them.
+GROWABLE = ("geometry_bias",)
+
+
 def init_from(model: TargetDependentUniter, path: str | Path,
               tokenizer: InstructionTokenizer) -> None:
     """Start from a checkpoint, or from a pretraining run's backbone/ checkpoint (its ITM head
-    initialises the classifier: same shape, same meaning). The configs must agree."""
+    initialises the classifier: same shape, same meaning). The configs must agree, except that
+    the model may add a geometry bias the source lacks: it starts at zero, so the grown model
+    starts out computing the source's function."""
     folder = checkpoint_folder(path)
     source, source_tokenizer, _ = load_checkpoint(folder)
-    differ = {k: (v, model.config.to_dict()[k]) for k, v in source.config.to_dict().items()
-              if k not in ("dropout", "attention_dropout") and model.config.to_dict()[k] != v}
+    here = model.config.to_dict()
+    grown = [k for k in GROWABLE if here[k] and not source.config.to_dict()[k]]
+    differ = {k: (v, here[k]) for k, v in source.config.to_dict().items()
+              if k not in ("dropout", "attention_dropout", *grown) and here[k] != v}
     if differ:
         raise CheckpointError(f"--init {folder} does not fit the model being trained: " + ", ".join(
             f"{k} is {a} there, {b} here" for k, (a, b) in differ.items()))
     if source_tokenizer.fingerprint() != tokenizer.fingerprint():
         raise CheckpointError(f"--init {folder} was trained with another vocabulary")
-    model.load_state_dict(source.state_dict())
+    new = {k: v for k, v in model.state_dict().items() if k.split(".")[0] in grown}
+    model.load_state_dict({**source.state_dict(), **new})
 
 
 def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: TrainConfig, *,
@@ -254,7 +272,7 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
         if cfg.freeze_region_encoder:
             model.region_encoder.eval()
         for group in optimizer.param_groups:
-            group["lr"] = learning_rate(step, cfg)
+            group["lr"] = learning_rate(step, cfg) * group.get("lr_scale", 1.0)
         with autocast:
             out_ = ddp(batch)
         optimizer.zero_grad(set_to_none=True)

@@ -176,7 +176,7 @@ def test_tiny_model_overfits_a_handful_of_samples():
 
 @pytest.mark.parametrize("overrides", [{"share_target_embedder": False}, {"head_source": "target"},
                                        {"image_combine_projection": False},
-                                       {"location_bands": 4}])
+                                       {"location_bands": 4}, {"geometry_bias": True}])
 def test_model_variants_run_and_count_their_parameters(overrides):
     base = TargetDependentUniter(make_config("tiny"))
     model = TargetDependentUniter(make_config("tiny", **overrides)).eval()
@@ -204,6 +204,72 @@ def test_location_bands_make_attention_see_offsets():
     assert near > offset_score(box(0.2, 0.3), box(0.7, 0.3), 3)
     with pytest.raises(ValueError, match="location_bands"):
         make_config("tiny", location_bands=-1)
+
+
+def geometry_model(scale: float = 0.0) -> TargetDependentUniter:
+    """A tiny model with the geometry bias; scale > 0 sets every head's bias to scale times the
+    gap from the query's right edge to the key's left (positive: the key lies to the right)."""
+    torch.manual_seed(0)
+    model = TargetDependentUniter(make_config("tiny", geometry_bias=True)).eval()
+    if scale:
+        first, last = model.geometry_bias.mlp[0], model.geometry_bias.mlp[-1]
+        with torch.no_grad():
+            first.weight.zero_()
+            first.bias.zero_()
+            first.weight[0, 2] = 1.0
+            last.weight.zero_()
+            last.weight[:, 0] = scale
+    return model
+
+
+def test_geometry_bias_starts_at_zero_and_keeps_the_invariances():
+    """A fresh bias adds nothing; a trained one still ignores padding and context order."""
+    from core_model.model import relative_geometry
+    model = geometry_model()
+    plain = TargetDependentUniter(make_config("tiny")).eval()
+    plain.load_state_dict({k: v for k, v in model.state_dict().items()
+                           if not k.startswith("geometry_bias")})
+    batch = make_batch(model)
+    torch.testing.assert_close(model(batch).logits, plain(batch).logits)
+    model = geometry_model(scale=5.0)
+    torch.testing.assert_close(model(batch).logits,
+                               model(make_batch(model, extra_text=5, extra_regions=4)).logits,
+                               atol=1e-5, rtol=0)
+    perm = torch.tensor([2, 0, 4, 1, 3])
+    shuffled = make_batch(model)
+    shuffled.context_index[0, :5] = shuffled.context_index[0, perm]
+    torch.testing.assert_close(model(batch).logits, model(shuffled).logits, atol=1e-5, rtol=0)
+    boxes = torch.tensor([[[0.1, 0.1, 0.2, 0.2, 0.1, 0.1, 0.01],
+                           [0.5, 0.1, 0.7, 0.3, 0.2, 0.2, 0.04]]])
+    g = relative_geometry(boxes)[0]
+    assert g.shape == (2, 2, 9)
+    assert g[0, 1, 2] > 0 > g[0, 1, 3] and g[1, 0, 3] > 0 > g[1, 0, 2]   # right of / left of
+    torch.testing.assert_close(g[0, 1, :2], -g[1, 0, :2])
+    assert g[0, 0, 8] == pytest.approx(1.0) and g[0, 1, 8] == 0
+
+
+def test_geometry_bias_steers_the_target_to_the_regions_on_its_right():
+    """The bias reaches the right cells: the target token (query) attends to the context
+    regions wholly to its right, and word pieces' attention is left alone."""
+    model = geometry_model(scale=50.0)
+    batch = make_batch(model, region_counts=(9, 7, 8))
+    out = model(batch, output_attentions=True)
+    base = geometry_model()(batch, output_attentions=True)
+    text_len, checked = batch.input_ids.shape[1], 0
+    for i in range(batch.size):
+        target = batch.region_loc[batch.target_index[i]]
+        context = batch.region_loc[batch.context_index[i][batch.context_mask[i]]]
+        right = context[:, 0] > target[2]
+        if not (context[:, 0] > target[2] + 0.05).any():
+            continue
+        checked += 1
+        row = out.attentions[0][i, :, text_len, text_len + 1:text_len + 1 + len(context)]
+        assert (row[:, right].sum(-1) > 0.9).all()
+        torch.testing.assert_close(out.attentions[0][i, :, :text_len],
+                                   base.attentions[0][i, :, :text_len])
+    assert checked
+    with pytest.raises(ValueError, match="geometry_bias"):
+        make_config("tiny", geometry_bias=True, architecture="late-fusion")
 
 
 def test_text_side_starts_from_minilm(tokenizer):

@@ -174,6 +174,16 @@ def test_tdu_eval_prints_the_report_and_writes_predictions(toy, tmp_path):
     assert summary["test_accuracy"] == pytest.approx(m["accuracy"])
 
 
+def test_eval_writes_predictions_beside_a_run_but_never_into_the_package(tmp_path, monkeypatch):
+    from core_model.cli_eval import default_predictions_path
+    from core_model.paths import BUNDLED_DEMO
+    monkeypatch.chdir(tmp_path)
+    assert default_predictions_path(tmp_path / "run" / "best", "test") == \
+        tmp_path / "run" / "best" / "predictions-test.jsonl"
+    assert default_predictions_path(BUNDLED_DEMO, "validation") == \
+        tmp_path / "predictions-validation.jsonl"
+
+
 def test_ddp_two_processes_train_one_model(toy, tmp_path):
     """torchrun with 2 CPU processes (gloo): both ranks hold identical weights, and the loss
     matches a single process on the same global batch."""
@@ -214,6 +224,29 @@ def test_init_from_a_checkpoint_copies_its_weights(toy, tmp_path):
     with pytest.raises(CheckpointError, match="hidden_size is 32 there, 64 here"):
         initial_model(micro_config(hidden_size=64), recipe(init=str(tmp_path / "first" / "latest")),
                       InstructionTokenizer())
+    grown = initial_model(micro_config(geometry_bias=True),
+                          recipe(init=str(tmp_path / "first" / "latest")), InstructionTokenizer())
+    assert torch.equal(grown.pooler.weight, source.pooler.weight)
+    assert not grown.geometry_bias.mlp[-1].weight.any()
+    with pytest.raises(CheckpointError, match="geometry_bias is True there, False here"):
+        grown_run = tmp_path / "grown"
+        train(toy, grown_run, micro_config(geometry_bias=True),
+              recipe(steps=2, init=str(tmp_path / "first" / "latest")), progress=False)
+        initial_model(micro_config(), recipe(init=str(grown_run / "latest")),
+                      InstructionTokenizer())
+
+
+def test_the_geometry_bias_can_learn_faster_than_the_rest():
+    """Its own learning-rate multiplier, for a bias grown at zero on a trained model."""
+    from core_model.architectures import build_model
+    from core_model.train import make_optimizer
+    model = build_model(micro_config(geometry_bias=True))
+    groups = make_optimizer(model, recipe(geometry_lr_scale=10.0)).param_groups
+    geometry = {id(p) for p in model.geometry_bias.parameters()}
+    for g in groups:
+        inside = {id(p) in geometry for p in g["params"]}
+        assert len(inside) == 1 and g["lr_scale"] == (10.0 if inside.pop() else 1.0)
+    assert sum(len(g["params"]) for g in groups) == sum(1 for _ in model.parameters())
 
 
 def test_precomputed_npz_features_train_the_paper_layout(toy, tmp_path):
