@@ -61,6 +61,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hard-negatives", type=float, default=d.hard_negatives,
                    help="chance that a training pair's negative is another object of the "
                         "target's kind, where the data names kinds (default 0: uniform)")
+    p.add_argument("--place-swaps", type=float, default=d.place_swaps,
+                   help="chance that a training pair's negative is the target itself under the "
+                        "instruction with another box named (generated tabletop data; default 0)")
     p.add_argument("--geometry-lr-scale", type=float, default=d.geometry_lr_scale,
                    help="learning-rate multiplier for the geometry bias (--set geometry_bias=true),"
                         " which starts at zero when grown on an --init without it")
@@ -93,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
                       sizes=parse_sizes(args.sizes), data_seed=args.data_seed,
                       context_fraction=args.context_fraction,
                       hard_negatives=args.hard_negatives,
-                      geometry_lr_scale=args.geometry_lr_scale, features_dir=args.features,
+                      place_swaps=args.place_swaps, geometry_lr_scale=args.geometry_lr_scale, features_dir=args.features,
                       init=args.init,
                       region_encoder_init=args.region_encoder)
     if args.seeds == 1:

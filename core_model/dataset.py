@@ -116,7 +116,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
 
     size: "paper" (the paper's counts for the domain), an int, or None (every sample).
     hard_negatives: the chance that a pair's negative is another object of the target's kind
-    (`image_samples`); for training, so evaluation keeps the paper's uniform draw.
+    (`image_samples`); for training, so evaluation keeps the paper's uniform draw. So is
+    place_swaps, the chance that it is the target under the instruction with another box named.
     context_fraction: the share of an image's regions given as context, a random subset fixed
     per image and seed; 0.5 is ablation (iii) of Table II. Random, not the most confident: the
     simulated detector ranks real objects first, so its top half keeps nearly every object and
@@ -127,6 +128,7 @@ class MLUFIDataset(torch.utils.data.Dataset):
                  tokenizer: InstructionTokenizer, *, size: int | str | None = "paper",
                  seed: int = 0, features_dir: str | Path | None = None, progress: bool = True,
                  context_fraction: float = 1.0, hard_negatives: float = 0.0,
+                 place_swaps: float = 0.0,
                  max_problems_shown: int = 10):
         self.root, self.split, self.config, self.seed = Path(root), split, config, seed
         if not 0 < context_fraction <= 1:
@@ -134,6 +136,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
         self.context_fraction = context_fraction
         if not 0 <= hard_negatives <= 1:
             raise ValueError(f"hard_negatives is a probability in [0, 1]; got {hard_negatives}")
+        if not 0 <= place_swaps <= 1:
+            raise ValueError(f"place_swaps is a probability in [0, 1]; got {place_swaps}")
         self.domain = dataset_domain(root)
         self.features_dir = Path(features_dir) if features_dir else None
         if config.region_features == "precomputed" and self.features_dir is None:
@@ -156,7 +160,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
                       for name, r in self.records.items()}
         samples: list[Sample] = []
         for name, record in self.records.items():
-            samples += image_samples(record, detections[name][0], seed, hard_negatives)
+            samples += image_samples(record, detections[name][0], seed, hard_negatives,
+                                     place_swaps)
         self.samples = subsample_pairs(samples, size, seed, split)
         if not self.samples:
             raise DataConfigError(f"{root} split {split!r} gives no samples "

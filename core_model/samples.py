@@ -85,15 +85,21 @@ def same_kind_regions(record: ImageRecord, owners: np.ndarray, target: int,
 
 
 def image_samples(record: ImageRecord, regions: np.ndarray, seed: int = 0,
-                  hard_negatives: float = 0.0) -> list[Sample]:
+                  hard_negatives: float = 0.0, place_swaps: float = 0.0) -> list[Sample]:
     """Every (object, instruction) of one image with a positive region gives a positive and one
     uniformly drawn negative; pairs without a region above 0.7 give nothing.
 
     hard_negatives: the chance that the negative is drawn instead from the regions on another
     object of the target's kind, where there are any (training only: a uniform draw gives such
-    negatives to 2 % of the pairs, and they are the ones a model gets wrong most)."""
+    negatives to 2 % of the pairs, and they are the ones a model gets wrong most).
+    place_swaps: the chance that the negative is instead the positive region under the
+    instruction with its box changed to another (generated tabletop data, where the instruction
+    info says which box it names): a negative only the place words can reject."""
     rng = np.random.default_rng(stable_seed(seed, record.image_file))
     hard_rng = np.random.default_rng(stable_seed(seed, record.image_file, "hard"))
+    swap_rng = np.random.default_rng(stable_seed(seed, record.image_file, "place"))
+    if place_swaps > 0:
+        from .synth.grammar import swap_place
     stem = record.image_file.rsplit(".", 1)[0]
     owners = region_owners(record, regions) if hard_negatives > 0 else None
     out: list[Sample] = []
@@ -109,13 +115,18 @@ def image_samples(record: ImageRecord, regions: np.ndarray, seed: int = 0,
             negative = int(rng.choice(negatives))
             if len(same_kind) and hard_rng.random() < hard_negatives:
                 negative = int(hard_rng.choice(same_kind))
-            for cand, label in ((positive, 1), (negative, 0)):
+            pair = [(positive, 1, instruction, info, ""), (negative, 0, instruction, info, "")]
+            swapped = (swap_place(instruction, info, swap_rng)
+                       if place_swaps > 0 and swap_rng.random() < place_swaps else None)
+            if swapped is not None:
+                pair[1] = (positive, 0, swapped, {**info, "place_swapped": True}, "-swap")
+            for cand, label, text, sample_info, suffix in pair:
                 out.append(Sample(
-                    id=f"{stem}-o{obj.index}-i{k}-r{cand}", image_file=record.image_file,
-                    object_index=obj.index, instruction_index=k, instruction=instruction,
+                    id=f"{stem}-o{obj.index}-i{k}-r{cand}{suffix}", image_file=record.image_file,
+                    object_index=obj.index, instruction_index=k, instruction=text,
                     cand_idx=cand, cand_box=[round(float(v), 2) for v in regions[cand]],
                     gt_box=[round(float(v), 2) for v in obj.box_xyxy],
-                    iou=round(float(ious[cand]), 4), label=label, info=info))
+                    iou=round(float(ious[cand]), 4), label=label, info=sample_info))
     return out
 
 

@@ -55,6 +55,8 @@ class TrainConfig:
         default_factory=lambda: {"train": "paper", "validation": "paper", "test": "paper"})
     context_fraction: float = 1.0  # 0.5: ablation (iii), half the context regions
     hard_negatives: float = 0.0    # train split: chance a negative is another object of its kind
+    place_swaps: float = 0.0       # train split: chance a negative is the target under the
+    #                                instruction with another box named (generated tabletop)
     geometry_lr_scale: float = 1.0  # learning-rate multiplier for the geometry bias, which starts
     #                                 at zero when grown on an --init that lacks it
     data_seed: int = 0
@@ -224,7 +226,8 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
                                     size=cfg.sizes.get(split, "paper"), seed=cfg.data_seed,
                                     features_dir=cfg.features_dir, progress=progress and rank == 0,
                                     context_fraction=cfg.context_fraction,
-                                    hard_negatives=cfg.hard_negatives if split == "train" else 0)
+                                    hard_negatives=cfg.hard_negatives if split == "train" else 0,
+                                    place_swaps=cfg.place_swaps if split == "train" else 0)
                 for split in ("train", "validation", "test")}
     if cfg.freeze_region_encoder and model_config.region_features == "cnn":
         for dataset in datasets.values():

@@ -66,6 +66,28 @@ def test_hard_negatives_draw_the_other_object_of_the_same_kind_and_leave_the_res
     assert any(s.cand_idx not in (0, 1) for s in uniform if s.label == 0 and s.object_index < 2)
 
 
+def test_place_swaps_turn_the_target_into_a_negative_only_the_box_words_reject():
+    rec = record([[0, 0, 50, 50], [100, 100, 160, 160]],
+                 instructions=("Grab the red cup in the upper left box and put it in the lower "
+                               "right bin.", "The red cup, please.", "the cup in the uper left box"))
+    rec.objects[0].extra["instruction_info"] = [
+        {"location": {"type": "place", "value": "tl"}}, {"location": None},
+        {"location": {"type": "place", "value": "tl"}}]
+    regions = np.array([[1, 1, 50, 50], [100, 100, 158, 160], [60, 0, 90, 40]], np.float32)
+    plain = image_samples(rec, regions, seed=0)
+    swapped = image_samples(rec, regions, seed=0, place_swaps=1.0)
+    assert image_samples(rec, regions, seed=0, place_swaps=0.0) == plain
+    changed = [s for s in swapped if s not in plain]
+    assert len(changed) == 1                     # only the instruction whose box is found
+    neg = changed[0]
+    positive = next(s for s in swapped if s.pair == neg.pair and s.label == 1)
+    assert neg.label == 0 and neg.cand_idx == positive.cand_idx and neg.info["place_swapped"]
+    assert "upper left" not in neg.instruction and neg.instruction.endswith(
+        "box and put it in the lower right bin.")  # the destination is left alone
+    assert neg.id != positive.id and len({s.id for s in swapped}) == len(swapped)
+    assert sum(s.label for s in swapped) == len(swapped) // 2
+
+
 def test_subsampling_keeps_whole_pairs_and_warns_when_short():
     rec = record([[0, 0, 50, 50], [100, 100, 160, 160]], instructions=("a", "b", "c"))
     regions = np.array([[1, 1, 50, 50], [100, 100, 158, 160], [60, 0, 90, 40]], np.float32)
