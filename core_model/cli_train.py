@@ -95,10 +95,9 @@ def run(args: argparse.Namespace) -> int:
                       freeze_region_encoder=args.freeze_region_encoder, per_image=args.per_image,
                       sizes=parse_sizes(args.sizes), data_seed=args.data_seed,
                       context_fraction=args.context_fraction,
-                      hard_negatives=args.hard_negatives,
-                      place_swaps=args.place_swaps, geometry_lr_scale=args.geometry_lr_scale, features_dir=args.features,
-                      init=args.init,
-                      region_encoder_init=args.region_encoder)
+                      hard_negatives=args.hard_negatives, place_swaps=args.place_swaps,
+                      geometry_lr_scale=args.geometry_lr_scale, features_dir=args.features,
+                      init=args.init, region_encoder_init=args.region_encoder)
     if args.seeds == 1:
         summary = train(args.data, args.out, model_config, cfg, resume=args.resume,
                         progress=not args.no_progress, stop_at=args.stop_at,

@@ -113,11 +113,11 @@ def relative_geometry(location: torch.Tensor) -> torch.Tensor:
     overlap_h = (torch.minimum(y2[:, :, None], y2[:, None]) -
                  torch.maximum(y1[:, :, None], y1[:, None])).clamp(min=0)
     eps = 1e-4
+    log_w, log_h = w.clamp(min=eps).log(), h.clamp(min=eps).log()
     return torch.stack([8 * pair(cx, cx), 8 * pair(cy, cy),
                         8 * pair(x2, x1), -8 * pair(x1, x2),
                         8 * pair(y2, y1), -8 * pair(y1, y2),
-                        pair(w.clamp(min=eps).log(), w.clamp(min=eps).log()),
-                        pair(h.clamp(min=eps).log(), h.clamp(min=eps).log()),
+                        pair(log_w, log_w), pair(log_h, log_h),
                         overlap_w * overlap_h / (w * h).clamp(min=eps)[:, None]], dim=-1)
 
 

@@ -77,16 +77,14 @@ def learning_rate(step: int, cfg: TrainConfig) -> float:
 def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
     """AdamW; no weight decay on biases, LayerNorms and other 1-d parameters; the geometry
     bias's own learning rate scaled by cfg.geometry_lr_scale (`lr_scale` of its groups)."""
-    geometry = {id(p) for p in model.geometry_bias.parameters()} \
-        if getattr(model, "geometry_bias", None) is not None else set()
-    groups = []
-    for scale, chosen in ((1.0, lambda p: id(p) not in geometry),
-                          (getattr(cfg, "geometry_lr_scale", 1.0), lambda p: id(p) in geometry)):
-        params = [p for p in model.parameters() if p.requires_grad and chosen(p)]
-        groups += [{"params": [p for p in params if p.ndim >= 2], "weight_decay": cfg.weight_decay,
-                    "lr_scale": scale},
-                   {"params": [p for p in params if p.ndim < 2], "weight_decay": 0.0,
-                    "lr_scale": scale}]
+    bias = getattr(model, "geometry_bias", None)
+    geometry = {id(p) for p in bias.parameters()} if bias is not None else set()
+    trainable = [p for p in model.parameters() if p.requires_grad]
+    groups = [{"params": [p for p in trainable if (id(p) in geometry) == is_bias
+                          and (p.ndim >= 2) == decays],
+               "weight_decay": cfg.weight_decay if decays else 0.0,
+               "lr_scale": getattr(cfg, "geometry_lr_scale", 1.0) if is_bias else 1.0}
+              for is_bias in (False, True) for decays in (True, False)]
     return torch.optim.AdamW([g for g in groups if g["params"]], lr=cfg.lr, betas=cfg.betas,
                              eps=cfg.eps, fused=True)
 
@@ -178,9 +176,9 @@ def init_from(model: TargetDependentUniter, path: str | Path,
     starts out computing the source's function."""
     folder = checkpoint_folder(path)
     source, source_tokenizer, _ = load_checkpoint(folder)
-    here = model.config.to_dict()
-    grown = [k for k in GROWABLE if here[k] and not source.config.to_dict()[k]]
-    differ = {k: (v, here[k]) for k, v in source.config.to_dict().items()
+    here, there = model.config.to_dict(), source.config.to_dict()
+    grown = [k for k in GROWABLE if here[k] and not there[k]]
+    differ = {k: (v, here[k]) for k, v in there.items()
               if k not in ("dropout", "attention_dropout", *grown) and here[k] != v}
     if differ:
         raise CheckpointError(f"--init {folder} does not fit the model being trained: " + ", ".join(

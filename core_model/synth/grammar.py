@@ -48,22 +48,6 @@ GENERIC = ("one", "thing", "item", "object")
 BOX_POS = {"tl": ("upper left", "top left"), "tr": ("upper right", "top right"),
            "bl": ("lower left", "bottom left"), "br": ("lower right", "bottom right")}
 BIN_NOUNS = ("box", "box", "bin", "container")
-
-
-def swap_place(instruction: str, info: dict, rng: np.random.Generator) -> str | None:
-    """The instruction with the box it names for the target ("in the upper left box") changed to
-    another box, or None where it names none or the phrase is not found (misspelled). The
-    target's own phrase comes before any destination in every frame, so the first match is it."""
-    where = (info.get("location") or {})
-    if where.get("type") != "place" or where.get("value") not in BOX_POS:
-        return None
-    found = [(m.start(), m.end()) for phrase in BOX_POS[where["value"]]
-             for m in [re.search(rf"\b{phrase}\b", instruction, re.IGNORECASE)] if m]
-    if not found:
-        return None
-    start, end = min(found)
-    other = str(rng.choice(sorted(set(BOX_POS) - {where["value"]})))
-    return instruction[:start] + str(rng.choice(BOX_POS[other])) + instruction[end:]
 SIDE_WORDS = {"left": ("on the left side", "on the left"),
               "right": ("on the right side", "on the right"),
               "top": ("at the top", "in the upper half"),
@@ -110,6 +94,22 @@ OOV_CASUAL_DEST = ("pls move the {X} to {D}", "pls put the {X} {into} {D}")
 MENTION_SETS = (("colour", "kind"), ("kind",), ("colour", "pattern", "kind"),
                 ("size", "colour", "kind"), ("pattern", "kind"), ("size", "kind"),
                 ("size", "colour", "pattern", "kind"), ("colour",))
+
+
+def swap_place(instruction: str, info: dict, rng: np.random.Generator) -> str | None:
+    """The instruction with the box it names for the target ("in the upper left box") changed to
+    another box, or None where it names none or the phrase is not found (misspelled). The
+    target's own phrase comes before any destination in every frame, so the first match is it."""
+    where = info.get("location") or {}
+    if where.get("type") != "place" or where.get("value") not in BOX_POS:
+        return None
+    found = [(m.start(), m.end()) for phrase in BOX_POS[where["value"]]
+             for m in [re.search(rf"\b{phrase}\b", instruction, re.IGNORECASE)] if m]
+    if not found:
+        return None
+    start, end = min(found)
+    other = str(rng.choice(sorted(set(BOX_POS) - {where["value"]})))
+    return instruction[:start] + str(rng.choice(BOX_POS[other])) + instruction[end:]
 
 
 @dataclass
