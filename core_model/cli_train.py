@@ -58,6 +58,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="samples per split: paper, all, or TRAIN,VAL,TEST")
     p.add_argument("--context-fraction", type=float, default=d.context_fraction,
                    help="share of each image's regions given as context (0.5: ablation iii)")
+    p.add_argument("--place-aux", type=float, default=d.place_aux,
+                   help="weight of an auxiliary loss naming, from the target token, the place "
+                        "the instruction names and the place the candidate lies in; teaches "
+                        "box words the match loss alone does not (generated data; default 0)")
     p.add_argument("--hard-negatives", type=float, default=d.hard_negatives,
                    help="chance that a training pair's negative is another object of the "
                         "target's kind, where the data names kinds (default 0: uniform)")
@@ -96,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
                       sizes=parse_sizes(args.sizes), data_seed=args.data_seed,
                       context_fraction=args.context_fraction,
                       hard_negatives=args.hard_negatives, place_swaps=args.place_swaps,
+                      place_aux=args.place_aux,
                       geometry_lr_scale=args.geometry_lr_scale, features_dir=args.features,
                       init=args.init, region_encoder_init=args.region_encoder)
     if args.seeds == 1:

@@ -23,7 +23,14 @@ from .boxes import location_features
 from .config import ModelConfig
 from .model import Batch
 from .pfnpic import ImageRecord, Split, load_split
-from .samples import PAPER_SPLIT_SIZES, Sample, image_samples, stable_seed, subsample_pairs
+from .samples import (
+    PAPER_SPLIT_SIZES,
+    Sample,
+    image_samples,
+    region_owners,
+    stable_seed,
+    subsample_pairs,
+)
 from .scene import crop_regions, load_image
 from .tokenizer import InstructionTokenizer
 
@@ -111,6 +118,12 @@ def context_slots(count: int, fraction: float, seed: int, image: str) -> np.ndar
     return np.sort(rng.choice(count, keep, replace=False))
 
 
+def object_place(extra: dict) -> str | None:
+    """Where a generated object lies ("tl", "shelf/2"), from its attributes; None if unknown."""
+    attributes = extra.get("attributes")
+    return attributes.get("place") if isinstance(attributes, dict) else None
+
+
 class MLUFIDataset(torch.utils.data.Dataset):
     """One split of a PFN-PIC-layout folder as balanced MLU-FI samples.
 
@@ -193,6 +206,31 @@ class MLUFIDataset(torch.utils.data.Dataset):
             self.regions[name] = replace(r, inputs=features.numpy())
         encoder.train(was_training)
         self.regions_encoded = True
+
+    def places(self) -> list[str]:
+        """The places this split's objects lie in (a bin, a shelf), where the data records them:
+        generated data does, in each object's attributes; PFN-PIC does not."""
+        return sorted({place for r in self.records.values() for o in r.objects
+                       if (place := object_place(o.extra)) is not None})
+
+    def place_labels(self, places: list[str]) -> tuple[np.ndarray, np.ndarray]:
+        """Per sample, the index in `places` of the place its instruction names and of the place
+        of the object its candidate lies on; -1 where there is none (no place phrase, a
+        background region, a place outside `places`)."""
+        index = {p: k for k, p in enumerate(places)}
+        owners = {name: region_owners(self.records[name], r.boxes)
+                  for name, r in self.regions.items()}
+        named, own = np.full(len(self), -1), np.full(len(self), -1)
+        for i, s in enumerate(self.samples):
+            where = s.info.get("location") or {}
+            if where.get("type") == "place":
+                named[i] = index.get(where.get("value"), -1)
+            objects = self.records[s.image_file].objects
+            owner = (next(k for k, o in enumerate(objects) if o.index == s.object_index)
+                     if s.label else int(owners[s.image_file][s.cand_idx]))
+            if owner >= 0:
+                own[i] = index.get(object_place(objects[owner].extra), -1)
+        return named, own
 
     def __len__(self) -> int:
         return len(self.samples)

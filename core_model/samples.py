@@ -119,7 +119,9 @@ def image_samples(record: ImageRecord, regions: np.ndarray, seed: int = 0,
             swapped = (swap_place(instruction, info, swap_rng)
                        if place_swaps > 0 and swap_rng.random() < place_swaps else None)
             if swapped is not None:
-                pair[1] = (positive, 0, swapped, {**info, "place_swapped": True}, "-swap")
+                text, other = swapped
+                pair[1] = (positive, 0, text, {**info, "location": {"type": "place", "value": other},
+                                               "place_swapped": True}, "-swap")
             for cand, label, text, sample_info, suffix in pair:
                 out.append(Sample(
                     id=f"{stem}-o{obj.index}-i{k}-r{cand}{suffix}", image_file=record.image_file,

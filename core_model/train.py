@@ -19,12 +19,13 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.distributed as dist
+import torch.nn.functional as F
 from tqdm import tqdm
 
 from .architectures import build_model
 from .checkpoint import CheckpointError, drop_records_after, load_checkpoint, save_checkpoint
 from .config import ModelConfig
-from .dataset import MLUFIDataset, training_order
+from .dataset import DataConfigError, MLUFIDataset, training_order
 from .evaluate import confusion, predict
 from .model import TargetDependentUniter
 from .text_init import apply_text_init
@@ -57,6 +58,7 @@ class TrainConfig:
     hard_negatives: float = 0.0    # train split: chance a negative is another object of its kind
     place_swaps: float = 0.0       # train split: chance a negative is the target under the
     #                                instruction with another box named (generated tabletop)
+    place_aux: float = 0.0         # weight of the auxiliary place loss (`PlaceHeads`)
     geometry_lr_scale: float = 1.0  # learning-rate multiplier for the geometry bias, which starts
     #                                 at zero when grown on an --init that lacks it
     data_seed: int = 0
@@ -87,6 +89,43 @@ def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Opti
               for is_bias in (False, True) for decays in (True, False)]
     return torch.optim.AdamW([g for g in groups if g["params"]], lr=cfg.lr, betas=cfg.betas,
                              eps=cfg.eps, fused=True)
+
+
+class PlaceHeads(torch.nn.Module):
+    """Training-only linear heads on the target token's final state: which place (bin, shelf)
+    the instruction names, and which the candidate lies in. Matching the two is what "in the
+    upper left box" asks for, but that match is a product of two features a model that has not
+    learnt them does not carry: a saddle. Trained on swapped-box pairs alone, the demo model's
+    loss stays at log 2; with these two first-order targets it leaves it within 300 steps
+    (docs/results.md). The heads are not part of the checkpoint's model."""
+
+    def __init__(self, hidden_size: int, places: list[str]):
+        super().__init__()
+        self.places = list(places)
+        self.named = torch.nn.Linear(hidden_size, len(places))
+        self.own = torch.nn.Linear(hidden_size, len(places))
+
+    def loss(self, target_state: torch.Tensor, named: torch.Tensor,
+             own: torch.Tensor) -> torch.Tensor:
+        """Mean cross-entropy of each head over the samples that have its label (-1: none)."""
+        total = target_state.new_zeros((), dtype=torch.float32)
+        for head, labels in ((self.named, named), (self.own, own)):
+            known = labels >= 0
+            if known.any():
+                total = total + F.cross_entropy(head(target_state[known]).float(), labels[known])
+        return total
+
+
+def place_heads_for(train_set: MLUFIDataset, hidden_size: int) -> tuple[PlaceHeads, np.ndarray]:
+    """The heads and the [N, 2] (named, own) place labels of the train split."""
+    places = train_set.places()
+    named, own = train_set.place_labels(places)
+    if not places or (named < 0).all():
+        raise DataConfigError(
+            f"--place-aux needs data that records where each object lies and which place each "
+            f"instruction names (tdu synth data does); {train_set.root} {train_set.split} has "
+            f"{len(places)} places and {int((named >= 0).sum())} instructions naming one")
+    return PlaceHeads(hidden_size, places), np.stack([named, own], axis=1)
 
 
 def set_region_encoder_frozen(model: TargetDependentUniter, frozen: bool) -> None:
@@ -235,8 +274,17 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
         raise ValueError(f"the train split has {len(train_set)} samples, fewer than one batch")
 
     optimizer = make_optimizer(model, cfg)
+    place_heads, place_labels = None, None
+    if cfg.place_aux > 0:
+        with torch.random.fork_rng():  # their init leaves the run's dropout draws alone
+            torch.manual_seed(cfg.seed)
+            place_heads, place_labels = place_heads_for(train_set, model_config.hidden_size)
+        optimizer.add_param_group({"params": list(place_heads.parameters()), "weight_decay": 0.0,
+                                   "lr_scale": 1.0})
+        if state is not None:
+            place_heads.load_state_dict(state["place_heads"])
     step, best, wall = 0, {"accuracy": -1.0}, 0.0
-    window: list[tuple[float, float, int]] = []  # (loss, accuracy, samples) since the last log
+    window: list[tuple] = []  # (loss, accuracy, samples, place loss) since the last log
     if state is not None:
         optimizer.load_state_dict(state["optimizer"])
         step, best = state["step"], state["best"]
@@ -275,18 +323,29 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(step, cfg) * group.get("lr_scale", 1.0)
         with autocast:
-            out_ = ddp(batch)
+            out_ = ddp(batch, output_hidden=place_heads is not None)
+            loss = out_.loss
+            if place_heads is not None:
+                labels = torch.from_numpy(place_labels[shard])
+                place_loss = place_heads.loss(out_.hidden[:, batch.input_ids.shape[1]],
+                                              labels[:, 0], labels[:, 1])
+                loss = loss + cfg.place_aux * place_loss
         optimizer.zero_grad(set_to_none=True)
-        out_.loss.backward()
+        loss.backward()
+        if place_heads is not None and world > 1:  # outside DDP: average their gradients here
+            for p in place_heads.parameters():
+                dist.all_reduce(p.grad)
+                p.grad /= world
         grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
         optimizer.step()
         step += 1
         stats = torch.stack([out_.loss.detach().float(),
-                             (out_.logits.argmax(-1) == batch.labels).float().mean()])
+                             (out_.logits.argmax(-1) == batch.labels).float().mean(),
+                             place_loss.detach() if place_heads is not None else torch.zeros(())])
         if world > 1:  # log the global batch's figures, not rank 0's shard
             dist.all_reduce(stats)
             stats /= world
-        window.append((float(stats[0]), float(stats[1]), len(shard) * world))
+        window.append((float(stats[0]), float(stats[1]), len(shard) * world, float(stats[2])))
         bar.update(1)
         if step % cfg.log_every == 0 or step == cfg.steps:
             now = time.perf_counter()
@@ -294,8 +353,12 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
             acc = float(np.mean([w[1] for w in window]))
             rate = sum(w[2] for w in window) / max(now - tick, 1e-9)
             bar.set_postfix(loss=f"{loss:.4f}", acc=f"{acc:.3f}", samples_s=f"{rate:.0f}")
-            run.log({"step": step, "loss": loss, "accuracy": acc, "lr": learning_rate(step - 1, cfg),
-                     "grad_norm": float(grad_norm), "samples_per_s": rate})
+            record = {"step": step, "loss": loss, "accuracy": acc,
+                      "lr": learning_rate(step - 1, cfg), "grad_norm": float(grad_norm),
+                      "samples_per_s": rate}
+            if place_heads is not None:
+                record["place_loss"] = float(np.mean([w[3] for w in window]))
+            run.log(record)
             window, tick = [], now
         evaluate_now = step % cfg.eval_every == 0 or step == cfg.steps
         if evaluate_now or step == last:
@@ -303,7 +366,8 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
                 best = evaluate_and_save(model, tokenizer, datasets, run, step, best, extra)
             state = {"optimizer": optimizer.state_dict(), "step": step, "best": best,
                      "torch_rng": torch.get_rng_state(), "train_config": asdict(cfg),
-                     "log_window": window, "wall_seconds": wall + time.time() - started}
+                     "log_window": window, "wall_seconds": wall + time.time() - started,
+                     "place_heads": place_heads.state_dict() if place_heads else None}
             run.save("latest", model, tokenizer, extra={**extra, "step": step}, state=state)
             if world > 1:
                 dist.barrier()

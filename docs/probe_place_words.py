@@ -37,10 +37,10 @@ def main() -> None:
     rng = np.random.default_rng(0)
     chosen, swapped = [], []
     for i, s in enumerate(ds.samples):
-        text = swap_place(s.instruction, s.info, rng) if s.label else None
-        if text is not None:
+        swap = swap_place(s.instruction, s.info, rng) if s.label else None
+        if swap is not None:
             chosen.append(i)
-            swapped.append(text)
+            swapped.append(swap[0])
     before = predict(model, ds)[chosen]
     ids = encode_all(swapped, tokenizer, model.config.max_text_len, "swapped")
     ds.token_ids = list(ds.token_ids)

@@ -7,6 +7,7 @@ from core_model import make_config
 from core_model.dataset import MLUFIDataset
 from core_model.pfnpic import ImageRecord, ObjectRecord
 from core_model.samples import image_samples, label_regions, subsample_pairs
+from core_model.synth.grammar import BOX_POS
 
 from .toydata import make_toy_dataset
 
@@ -82,6 +83,9 @@ def test_place_swaps_turn_the_target_into_a_negative_only_the_box_words_reject()
     neg = changed[0]
     positive = next(s for s in swapped if s.pair == neg.pair and s.label == 1)
     assert neg.label == 0 and neg.cand_idx == positive.cand_idx and neg.info["place_swapped"]
+    named = neg.info["location"]["value"]        # the info names the box the text now names
+    assert named != "tl" and positive.info["location"]["value"] == "tl"
+    assert any(phrase in neg.instruction for phrase in BOX_POS[named])
     assert "upper left" not in neg.instruction and neg.instruction.endswith(
         "box and put it in the lower right bin.")  # the destination is left alone
     assert neg.id != positive.id and len({s.id for s in swapped}) == len(swapped)
@@ -144,3 +148,23 @@ def test_merged_folders_keep_every_image_and_sum_the_paper_sizes(tmp_path):
     assert paper_size(tmp_path / "ab", "test") == 612 + 232
     with pytest.raises(FileExistsError, match="--overwrite"):
         merge_datasets([a, b], tmp_path / "ab")
+
+
+def test_place_labels_name_the_instructions_place_and_the_candidates(tmp_path, tokenizer):
+    root = make_toy_dataset(tmp_path / "toy", images=(3, 1, 1), places=True)
+    config = make_config("demo", crop_size=16, cnn_channels=[8, 16], feature_dim=32)
+    ds = MLUFIDataset(root, "train", config, tokenizer, size=None, place_swaps=1.0,
+                      progress=False)
+    places = ds.places()
+    assert places == ["bl", "br", "tl", "tr"]
+    named, own = ds.place_labels(places)
+    for s, n, o in zip(ds.samples, named, own, strict=True):
+        where = s.info.get("location")
+        assert n == (places.index(where["value"]) if where else -1)
+        record = ds.records[s.image_file]
+        if s.label:       # the target's own bin
+            assert places[o] == record.objects[s.object_index].extra["attributes"]["place"]
+    swapped = [i for i, s in enumerate(ds.samples) if s.info.get("place_swapped")]
+    assert swapped      # the target, its bin named wrongly: named and own differ
+    assert all(named[i] != own[i] and own[i] >= 0 for i in swapped)
+    assert (own[[i for i, s in enumerate(ds.samples) if not s.label]] == -1).any()  # background

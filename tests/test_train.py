@@ -315,3 +315,39 @@ def test_half_context_is_a_fixed_random_half_of_each_images_regions(toy, tokeniz
     assert torch.equal(a.context_index, b.context_index)
     assert (a.context_mask.sum(1) == torch.tensor(
         [len(half.context_slots[half.samples[i].image_file]) for i in range(3)])).all()
+
+
+@pytest.fixture(scope="module")
+def toy_places(tmp_path_factory):
+    return make_toy_dataset(tmp_path_factory.mktemp("toy-places"), places=True)
+
+
+def test_the_place_loss_trains_its_heads_and_resumes_exactly(toy_places, tmp_path):
+    cfg = micro_config(dropout=0.1)
+    aux = dict(place_aux=1.0, place_swaps=0.5)
+    plain = train(toy_places, tmp_path / "plain", cfg, recipe(place_swaps=0.5), progress=False)
+    straight = train(toy_places, tmp_path / "straight", cfg, recipe(**aux), progress=False)
+    train(toy_places, tmp_path / "resumed", cfg, recipe(**aux), progress=False, stop_at=3)
+    train(toy_places, tmp_path / "resumed", cfg, recipe(**aux), resume=True, progress=False)
+    logged = [m for m in read_metrics(tmp_path / "straight") if "loss" in m]
+    assert all(m["place_loss"] > 0 for m in logged)
+    assert "place_loss" not in read_metrics(tmp_path / "plain")[0]
+    strip = [{k: v for k, v in m.items() if k != "samples_per_s"} for m in
+             read_metrics(tmp_path / "straight")]
+    again = [{k: v for k, v in m.items() if k != "samples_per_s"} for m in
+             read_metrics(tmp_path / "resumed")]
+    assert strip == again         # the heads' weights and optimizer state resume too
+    state = torch.load(tmp_path / "straight" / "latest" / "trainer_state.pt", weights_only=False)
+    assert state["place_heads"]["named.weight"].shape == (4, MICRO["hidden_size"])
+    # the heads change the model's gradient, and are not part of its checkpoint
+    a, _, _ = load_checkpoint(tmp_path / "straight" / "latest")
+    b, _, _ = load_checkpoint(tmp_path / "plain" / "latest")
+    assert a.state_dict().keys() == b.state_dict().keys()
+    assert not torch.equal(a.classifier.weight, b.classifier.weight)
+    assert plain["steps"] == straight["steps"]
+
+
+def test_the_place_loss_needs_data_that_records_places(toy, tmp_path):
+    with pytest.raises(DataConfigError, match="--place-aux needs data"):
+        train(toy, tmp_path / "run", micro_config(), recipe(place_aux=1.0), progress=False)
+    assert not (tmp_path / "run" / "metrics.jsonl").exists()

@@ -96,10 +96,12 @@ MENTION_SETS = (("colour", "kind"), ("kind",), ("colour", "pattern", "kind"),
                 ("size", "colour", "pattern", "kind"), ("colour",))
 
 
-def swap_place(instruction: str, info: dict, rng: np.random.Generator) -> str | None:
+def swap_place(instruction: str, info: dict, rng: np.random.Generator
+               ) -> tuple[str, str] | None:
     """The instruction with the box it names for the target ("in the upper left box") changed to
-    another box, or None where it names none or the phrase is not found (misspelled). The
-    target's own phrase comes before any destination in every frame, so the first match is it."""
+    another box, and that box; None where it names none or the phrase is not found (misspelled).
+    The target's own phrase comes before any destination in every frame, so the first match is
+    it."""
     where = info.get("location") or {}
     if where.get("type") != "place" or where.get("value") not in BOX_POS:
         return None
@@ -109,7 +111,7 @@ def swap_place(instruction: str, info: dict, rng: np.random.Generator) -> str | 
         return None
     start, end = min(found)
     other = str(rng.choice(sorted(set(BOX_POS) - {where["value"]})))
-    return instruction[:start] + str(rng.choice(BOX_POS[other])) + instruction[end:]
+    return instruction[:start] + str(rng.choice(BOX_POS[other])) + instruction[end:], other
 
 
 @dataclass
