@@ -214,17 +214,19 @@ class MLUFIDataset(torch.utils.data.Dataset):
                        if (place := object_place(o.extra)) is not None})
 
     def place_labels(self, places: list[str]) -> tuple[np.ndarray, np.ndarray]:
-        """Per sample, the index in `places` of the place its instruction names and of the place
-        of the object its candidate lies on; -1 where there is none (no place phrase, a
-        background region, a place outside `places`)."""
+        """Per sample, the index in `places` of the place its instruction names (len(places):
+        it names none) and of the place of the object its candidate lies on; -1 where that is
+        unknown (data without instruction info, a background region, a place outside
+        `places`)."""
         index = {p: k for k, p in enumerate(places)}
         owners = {name: region_owners(self.records[name], r.boxes)
                   for name, r in self.regions.items()}
         named, own = np.full(len(self), -1), np.full(len(self), -1)
         for i, s in enumerate(self.samples):
-            where = s.info.get("location") or {}
-            if where.get("type") == "place":
-                named[i] = index.get(where.get("value"), -1)
+            if "location" in s.info:
+                where = s.info["location"] or {}
+                named[i] = (index.get(where.get("value"), -1) if where.get("type") == "place"
+                            else len(places))
             objects = self.records[s.image_file].objects
             owner = (next(k for k, o in enumerate(objects) if o.index == s.object_index)
                      if s.label else int(owners[s.image_file][s.cand_idx]))

@@ -93,7 +93,7 @@ def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Opti
 
 class PlaceHeads(torch.nn.Module):
     """Training-only linear heads on the target token's final state: which place (bin, shelf)
-    the instruction names, and which the candidate lies in. Matching the two is what "in the
+    the instruction names (or that it names none), and which the candidate lies in. Matching the two is what "in the
     upper left box" asks for, but that match is a product of two features a model that has not
     learnt them does not carry: a saddle. Trained on swapped-box pairs alone, the demo model's
     loss stays at log 2; with these two first-order targets it leaves it within 300 steps
@@ -102,7 +102,7 @@ class PlaceHeads(torch.nn.Module):
     def __init__(self, hidden_size: int, places: list[str]):
         super().__init__()
         self.places = list(places)
-        self.named = torch.nn.Linear(hidden_size, len(places))
+        self.named = torch.nn.Linear(hidden_size, len(places) + 1)  # the last: none named
         self.own = torch.nn.Linear(hidden_size, len(places))
 
     def loss(self, target_state: torch.Tensor, named: torch.Tensor,
@@ -120,11 +120,12 @@ def place_heads_for(train_set: MLUFIDataset, hidden_size: int) -> tuple[PlaceHea
     """The heads and the [N, 2] (named, own) place labels of the train split."""
     places = train_set.places()
     named, own = train_set.place_labels(places)
-    if not places or (named < 0).all():
+    if not places or (named[named >= 0] == len(places)).all():
         raise DataConfigError(
             f"--place-aux needs data that records where each object lies and which place each "
             f"instruction names (tdu synth data does); {train_set.root} {train_set.split} has "
-            f"{len(places)} places and {int((named >= 0).sum())} instructions naming one")
+            f"{len(places)} places and {int(((named >= 0) & (named < len(places))).sum())} "
+            f"instructions naming one")
     return PlaceHeads(hidden_size, places), np.stack([named, own], axis=1)
 
 

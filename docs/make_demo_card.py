@@ -13,6 +13,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,7 +52,9 @@ def main() -> None:
         rows.append((domain, m, kinds))
 
     weights = args.run / "best" / "model.safetensors"
-    chain_wall = chain_seconds(train_config, summary)
+    previous = (shipped_before(args.card.read_text())
+                if starts_from_bundled_demo(train_config) else None)
+    chain_wall = chain_seconds(train_config, summary) + (previous.seconds if previous else 0)
     lines = [
         "# The shipped demo model", "",
         "Target-dependent UNITER in the `demo` configuration, trained on tdu's generated "
@@ -60,10 +63,11 @@ def main() -> None:
         "`python docs/make_demo_card.py --run RUN --ship`.", "",
         "## How it was made", "",
         "Data (deterministic for its seed):", "", "```bash"]
-    lines += dict.fromkeys(line for folder in data_folders(train_config)
-                           for line in data_commands(Path(folder)))
+    lines += dict.fromkeys([*(previous.data if previous else []),
+                            *(line for folder in data_folders(train_config)
+                              for line in data_commands(Path(folder)))])
     lines += ["```", ""]
-    lines += init_lines(train_config)
+    lines += previous.stages if previous else init_lines(train_config)
     lines += ["Training" + (", last stage:" if is_training_run(train_config) else ":"), "",
               "```bash",
               train_config.get("command") or "(command not recorded)", "```", "",
@@ -168,6 +172,35 @@ def earlier_stages(train_config: dict) -> list[Stage]:
             stage = Stage(kind, path, config, summary)
             return earlier_stages(config) + [stage]
     return [Stage("unknown", path)]
+
+
+@dataclass(frozen=True)
+class ShippedBefore:
+    """What the card of the model shipped before says made it: a stage run with --init on the
+    bundled model records no run folder to follow, so its history comes from that card."""
+    data: list[str]
+    stages: list[str]
+    seconds: float
+
+
+def starts_from_bundled_demo(train_config: dict) -> bool:
+    init = (train_config.get("train") or {}).get("init")
+    return bool(init) and Path(init).resolve() == BUNDLED_DEMO.resolve()
+
+
+def shipped_before(card: str) -> ShippedBefore:
+    """The data commands, every stage and the total wall time from the current card, its last
+    stage relabelled as the one that made the bundled model this run started from."""
+    made = card.split("## How it was made", 1)[1].split("- detector simulation", 1)[0]
+    data_block, stages = made.split("```bash", 1)[1].split("```", 1)
+    minutes = re.search(r"\(([\d.]+) min with pretraining and every stage", card)
+    if minutes is None:
+        raise SystemExit("the current card gives no total wall time to carry over")
+    stages = stages.strip().replace(
+        "Training, last stage:", "Training, the stage that made the model shipped before (then in "
+        "`core_model/demo_model/`, the next command's --init):")
+    return ShippedBefore([line for line in data_block.strip().splitlines() if line],
+                         stages.splitlines() + [""], float(minutes.group(1)) * 60)
 
 
 def chain_seconds(train_config: dict, summary: dict) -> float:

@@ -160,7 +160,7 @@ def test_place_labels_name_the_instructions_place_and_the_candidates(tmp_path, t
     named, own = ds.place_labels(places)
     for s, n, o in zip(ds.samples, named, own, strict=True):
         where = s.info.get("location")
-        assert n == (places.index(where["value"]) if where else -1)
+        assert n == (places.index(where["value"]) if where else len(places))  # none named
         record = ds.records[s.image_file]
         if s.label:       # the target's own bin
             assert places[o] == record.objects[s.object_index].extra["attributes"]["place"]

@@ -338,7 +338,7 @@ def test_the_place_loss_trains_its_heads_and_resumes_exactly(toy_places, tmp_pat
              read_metrics(tmp_path / "resumed")]
     assert strip == again         # the heads' weights and optimizer state resume too
     state = torch.load(tmp_path / "straight" / "latest" / "trainer_state.pt", weights_only=False)
-    assert state["place_heads"]["named.weight"].shape == (4, MICRO["hidden_size"])
+    assert state["place_heads"]["named.weight"].shape == (4 + 1, MICRO["hidden_size"])
     # the heads change the model's gradient, and are not part of its checkpoint
     a, _, _ = load_checkpoint(tmp_path / "straight" / "latest")
     b, _, _ = load_checkpoint(tmp_path / "plain" / "latest")
