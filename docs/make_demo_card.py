@@ -67,7 +67,7 @@ def main() -> None:
                             *(line for folder in data_folders(train_config)
                               for line in data_commands(Path(folder)))])
     lines += ["```", ""]
-    lines += previous.stages if previous else init_lines(train_config)
+    lines += init_lines(train_config, previous)
     lines += ["Training" + (", last stage:" if is_training_run(train_config) else ":"), "",
               "```bash",
               train_config.get("command") or "(command not recorded)", "```", "",
@@ -184,8 +184,13 @@ class ShippedBefore:
 
 
 def starts_from_bundled_demo(train_config: dict) -> bool:
-    init = (train_config.get("train") or {}).get("init")
-    return bool(init) and Path(init).resolve() == BUNDLED_DEMO.resolve()
+    """Whether the earliest stage behind the run is the bundled model (before this card)."""
+    stages = earlier_stages(train_config)
+    return bool(stages) and stages[0].kind == "unknown" and is_bundled(stages[0].init)
+
+
+def is_bundled(path: Path) -> bool:
+    return path.resolve() == BUNDLED_DEMO.resolve()
 
 
 def shipped_before(card: str) -> ShippedBefore:
@@ -241,11 +246,14 @@ def data_commands(folder: Path) -> list[str]:
         f"tdu data merge {' '.join(map(str, parts))} --out {folder}"]
 
 
-def init_lines(train_config: dict) -> list[str]:
+def init_lines(train_config: dict, previous: ShippedBefore | None = None) -> list[str]:
     """The runs the training started from (--init, recursively): a pretraining run, or a
-    checkpoint of an earlier training run."""
+    checkpoint of an earlier training run; the bundled model's own history from `previous`."""
     lines: list[str] = []
     for stage in earlier_stages(train_config):
+        if previous is not None and stage.kind == "unknown" and is_bundled(stage.init):
+            lines += previous.stages
+            continue
         command = ["```bash", (stage.config or {}).get("command") or "(command not recorded)",
                    "```", ""]
         if stage.kind == "pretrain":
