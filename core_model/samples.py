@@ -120,8 +120,9 @@ def image_samples(record: ImageRecord, regions: np.ndarray, seed: int = 0,
                        if place_swaps > 0 and swap_rng.random() < place_swaps else None)
             if swapped is not None:
                 text, other = swapped
-                pair[1] = (positive, 0, text, {**info, "location": {"type": "place", "value": other},
-                                               "place_swapped": True}, "-swap")
+                named = {"type": "place", "value": other}
+                pair[1] = (positive, 0, text, {**info, "location": named, "place_swapped": True},
+                           "-swap")
             for cand, label, text, sample_info, suffix in pair:
                 out.append(Sample(
                     id=f"{stem}-o{obj.index}-i{k}-r{cand}{suffix}", image_file=record.image_file,

@@ -93,11 +93,11 @@ def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Opti
 
 class PlaceHeads(torch.nn.Module):
     """Training-only linear heads on the target token's final state: which place (bin, shelf)
-    the instruction names (or that it names none), and which the candidate lies in. Matching the two is what "in the
-    upper left box" asks for, but that match is a product of two features a model that has not
-    learnt them does not carry: a saddle. Trained on swapped-box pairs alone, the demo model's
-    loss stays at log 2; with these two first-order targets it leaves it within 300 steps
-    (docs/results.md). The heads are not part of the checkpoint's model."""
+    the instruction names (or that it names none), and which the candidate lies in. Matching the
+    two is what "in the upper left box" asks for, but that match is a product of two features a
+    model that has not learnt them does not carry: a saddle. Trained on swapped-box pairs alone,
+    the demo model that came before these heads stays at log 2; with these two first-order
+    targets it leaves it within 300 steps (docs/results.md). The heads are not part of the checkpoint's model."""
 
     def __init__(self, hidden_size: int, places: list[str]):
         super().__init__()

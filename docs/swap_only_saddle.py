@@ -1,8 +1,11 @@
 """Can a model learn the box words from swapped-box pairs alone? With and without place heads.
 
-    python docs/swap_only_saddle.py --checkpoint core_model/demo_model --place-aux 0
-    python docs/swap_only_saddle.py --checkpoint core_model/demo_model --place-aux 1
-    python docs/swap_only_saddle.py --checkpoint core_model/demo_model --fresh --lr 5e-4 ...
+    python docs/swap_only_saddle.py --checkpoint runs/demo-geo-x10/best --place-aux 0
+    python docs/swap_only_saddle.py --checkpoint runs/demo-geo-x10/best --place-aux 1
+    python docs/swap_only_saddle.py --checkpoint CKPT --fresh --lr 5e-4 ...
+
+(runs/demo-geo-x10/best: the demo model shipped before the place heads, core_model/demo_model at
+commit 997673f.)
 
 Every batch holds 32 tabletop training targets under their instruction (label 1) and under the
 same instruction with another box named (label 0): the region, the context and every other word
