@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-import threading
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -150,17 +150,19 @@ def serve_dataset(args: argparse.Namespace) -> int:
 
 def serve(app: PageApp, host: str, what: str, power: str = "use the viewer and upload images to it"
           ) -> int:
-    """Print where the page is and serve it until Ctrl-C or SIGTERM. The signals only set an
-    event, so no KeyboardInterrupt can land inside the server's shutdown; exit status 0."""
+    """Print where the page is and serve it until Ctrl-C or SIGTERM. The signals only append to
+    a list, so no KeyboardInterrupt can land inside the server's shutdown; exit status 0. Not an
+    Event: set() from a handler that lands while the main thread is inside wait() takes the
+    event's own lock, held by that thread, and hangs (a rare CI failure on SIGTERM)."""
     if host not in LOCAL_HOSTS:
         print(f"WARNING: listening on {host}: anyone who can reach this machine on that "
               f"network can {power}.", file=sys.stderr)
-    stop = threading.Event()
+    received: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, lambda signum, _frame: received.append(signum))
     print(f"tdu-viewer: serving {what} at {app.url}", flush=True)
-    while not stop.wait(3600):
-        pass
+    while not received:
+        time.sleep(0.5)  # so the exit comes at most half a second after the signal
     app.stop()
     return 0
 
