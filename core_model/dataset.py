@@ -221,6 +221,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
         index = {p: k for k, p in enumerate(places)}
         owners = {name: region_owners(self.records[name], r.boxes)
                   for name, r in self.regions.items()}
+        position = {name: {o.index: k for k, o in enumerate(self.records[name].objects)}
+                    for name in self.regions}  # object id -> its place in record.objects
         named, own = np.full(len(self), -1), np.full(len(self), -1)
         for i, s in enumerate(self.samples):
             if "location" in s.info:
@@ -228,8 +230,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
                 named[i] = (index.get(where.get("value"), -1) if where.get("type") == "place"
                             else len(places))
             objects = self.records[s.image_file].objects
-            owner = (next(k for k, o in enumerate(objects) if o.index == s.object_index)
-                     if s.label else int(owners[s.image_file][s.cand_idx]))
+            owner = (position[s.image_file][s.object_index] if s.label
+                     else int(owners[s.image_file][s.cand_idx]))
             if owner >= 0:
                 own[i] = index.get(object_place(objects[owner].extra), -1)
         return named, own

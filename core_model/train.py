@@ -97,13 +97,13 @@ class PlaceHeads(torch.nn.Module):
     two is what "in the upper left box" asks for, but that match is a product of two features a
     model that has not learnt them does not carry: a saddle. Trained on swapped-box pairs alone,
     the demo model that came before these heads stays at log 2; with these two first-order
-    targets it leaves it within 300 steps (docs/results.md). The heads are not part of the checkpoint's model."""
+    targets it leaves it within 300 steps (docs/results.md). The heads are not part of the
+    checkpoint's model."""
 
-    def __init__(self, hidden_size: int, places: list[str]):
+    def __init__(self, hidden_size: int, num_places: int):
         super().__init__()
-        self.places = list(places)
-        self.named = torch.nn.Linear(hidden_size, len(places) + 1)  # the last: none named
-        self.own = torch.nn.Linear(hidden_size, len(places))
+        self.named = torch.nn.Linear(hidden_size, num_places + 1)  # the last: none named
+        self.own = torch.nn.Linear(hidden_size, num_places)
 
     def loss(self, target_state: torch.Tensor, named: torch.Tensor,
              own: torch.Tensor) -> torch.Tensor:
@@ -126,7 +126,7 @@ def place_heads_for(train_set: MLUFIDataset, hidden_size: int) -> tuple[PlaceHea
             f"instruction names (tdu synth data does); {train_set.root} {train_set.split} has "
             f"{len(places)} places and {int(((named >= 0) & (named < len(places))).sum())} "
             f"instructions naming one")
-    return PlaceHeads(hidden_size, places), np.stack([named, own], axis=1)
+    return PlaceHeads(hidden_size, len(places)), np.stack([named, own], axis=1)
 
 
 def set_region_encoder_frozen(model: TargetDependentUniter, frozen: bool) -> None:
