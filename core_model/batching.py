@@ -33,8 +33,9 @@ def pad_index(index_lists: Sequence[Sequence[int]]) -> tuple[torch.Tensor, torch
 
 
 def scene_batch(ids: Sequence[int], regions: torch.Tensor, region_loc: torch.Tensor,
-                candidates: Sequence[int]) -> Batch:
-    """One sequence per candidate of a single scene: the same text, every region as context."""
+                candidates: Sequence[int], regions_encoded: bool = False) -> Batch:
+    """One sequence per candidate of a single scene: the same text, every region as context
+    (`regions_encoded`: `regions` already holds the region encoder's output)."""
     n = region_loc.shape[0]
     b = len(candidates)
     input_ids, text_mask = pad_ids([ids])
@@ -42,4 +43,5 @@ def scene_batch(ids: Sequence[int], regions: torch.Tensor, region_loc: torch.Ten
                  regions=regions, region_loc=region_loc,
                  target_index=torch.as_tensor(list(candidates), dtype=torch.long),
                  context_index=torch.arange(n).expand(b, -1),
-                 context_mask=torch.ones((b, n), dtype=torch.bool))
+                 context_mask=torch.ones((b, n), dtype=torch.bool),
+                 regions_encoded=regions_encoded)

@@ -221,7 +221,7 @@ def _image_size(path: Path, decode: bool) -> tuple[int, int]:
             f.seek(0)
             size = image_size_from_header(f.read())
     if size is None or min(size) <= 0:
-        raise SceneError("not a readable PNG or JPEG (bad header)")
+        raise SceneError("not a readable PNG, JPEG, BMP, WebP or TIFF image (bad header)")
     return size
 
 

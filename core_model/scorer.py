@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable, Collection
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -14,13 +15,17 @@ from .model import TargetDependentUniter
 from .scene import Scene, SceneError, crop_regions
 from .tokenizer import Encoding, InstructionTokenizer
 
+# Activations a forward may hold at once, per chunk of candidates: 300 regions (the most a
+# Scene takes) score in a few hundred MB instead of one batch of several GB.
+MEMORY_BUDGET_BYTES = 256 * 2**20
+
 
 @dataclass
 class PreparedScene:
     """A scene's region inputs as tensors, made once and reused while the instruction changes."""
 
     scene: Scene
-    regions: torch.Tensor     # [N, 3, S, S] uint8 crops or [N, D] features
+    regions: torch.Tensor     # [N, D] the region encoder's output, computed once per scene
     region_loc: torch.Tensor  # [N, 7]
 
 
@@ -32,7 +37,21 @@ class ScoreResult:
     logits: np.ndarray                # [N, 2]
     labels: list[str]                 # one per sequence position
     layout: Layout
-    attention: np.ndarray | None = None  # [N, layers, heads, L, L]
+    attention: np.ndarray | None = None  # [N, layers, heads, L, L], with attention=True
+    maps: dict[int, np.ndarray] = field(default_factory=dict)  # candidate -> [layers, heads, L, L]
+    compute_maps: Callable[[list[int]], dict[int, np.ndarray]] | None = field(default=None,
+                                                                              repr=False)
+
+    def attention_of(self, candidate: int) -> np.ndarray:
+        """One candidate's maps [layers, heads, L, L], computed on first request (one sequence
+        through the model) when the scoring pass did not keep them."""
+        if self.attention is not None:
+            return self.attention[candidate]
+        if candidate not in self.maps:
+            if self.compute_maps is None:
+                raise ValueError("this result was scored without attention maps")
+            self.maps.update(self.compute_maps([candidate]))
+        return self.maps[candidate]
 
     def ranked(self) -> list[int]:
         return [int(i) for i in np.argsort(-self.probs, kind="stable")]
@@ -72,6 +91,7 @@ class Scorer:
         from .paths import default_checkpoint
         return cls.from_checkpoint(default_checkpoint(), **kwargs)
 
+    @torch.no_grad()  # not inference_mode: callers may feed these features to a model in training
     def prepare(self, scene: Scene) -> PreparedScene:
         if self.config.region_features == "cnn":
             if scene.image is None:
@@ -88,31 +108,70 @@ class Scorer:
                                  f"reads {self.config.feature_dim}-d features")
             regions = torch.from_numpy(scene.features).to(self.dtype)
         loc = torch.from_numpy(scene.locations()).to(self.dtype)
-        return PreparedScene(scene=scene, regions=regions, region_loc=loc)
+        features = torch.cat([self.model.region_encoder(regions[i:i + self.max_batch])
+                              for i in range(0, len(regions), self.max_batch)])
+        return PreparedScene(scene=scene, regions=features, region_loc=loc)
 
     @torch.inference_mode()
     def score(self, scene: Scene | PreparedScene, instruction: str | Encoding,
-              attention: bool = False) -> ScoreResult:
-        """Every region as the target candidate, all in one forward pass (chunked by
-        `max_batch` only for very large scenes)."""
-        if attention and self.config.architecture != "td-uniter":
+              attention: bool | Collection[int] = False) -> ScoreResult:
+        """p(target) of every region as the candidate, in chunks whose activations fit
+        MEMORY_BUDGET_BYTES. `attention`: True keeps every candidate's maps (refused when they
+        would not fit the budget), a collection of candidates keeps only theirs (what the
+        viewer and recordings draw), False none; `result.attention_of(k)` fetches more."""
+        if attention is not False and self.config.architecture != "td-uniter":
             raise ValueError(f"attention maps over [text; target; context] exist for td-uniter "
                              f"models only; this checkpoint is {self.config.architecture}")
         prepared = scene if isinstance(scene, PreparedScene) else self.prepare(scene)
         encoding = (instruction if isinstance(instruction, Encoding)
-                    else self.tokenizer.encode(instruction, self.config.max_text_len))
+                    else self.tokenizer.check_readable(
+                        self.tokenizer.encode(instruction, self.config.max_text_len)))
         n = prepared.region_loc.shape[0]
+        layout = Layout(len(encoding), n)
+        chunk = self.chunk_size(layout.length)
+        if attention is True and self._map_bytes(layout.length) * n > MEMORY_BUDGET_BYTES:
+            raise ValueError(f"the attention maps of all {n} candidates would take "
+                             f"{self._map_bytes(layout.length) * n / 2**30:.1f} GiB; ask for the "
+                             f"candidates you need (attention=[k, ...])")
         logits, maps = [], []
-        for start in range(0, n, self.max_batch):
-            batch = scene_batch(encoding.ids, prepared.regions, prepared.region_loc,
-                                range(start, min(n, start + self.max_batch)))
-            out = self.model(batch, output_attentions=attention)
+        for start in range(0, n, chunk):
+            out = self._forward(prepared, encoding, range(start, min(n, start + chunk)),
+                                attention is True)
             logits.append(out.logits.float())
-            if attention:
+            if attention is True:
                 maps.append(torch.stack(out.attentions, dim=1).float())
         logit = torch.cat(logits)
+
+        def compute_maps(candidates: list[int]) -> dict[int, np.ndarray]:
+            with torch.inference_mode():
+                out = self._forward(prepared, encoding, candidates, True)
+            stacked = torch.stack(out.attentions, dim=1).float().numpy()
+            return dict(zip(candidates, stacked, strict=True))
+
+        wanted = [] if isinstance(attention, bool) else sorted({int(k) for k in attention})
+        if any(not 0 <= k < n for k in wanted):
+            raise IndexError(f"attention asked for candidates {wanted}; the scene has {n}")
         return ScoreResult(
             instruction=encoding.text, encoding=encoding,
             probs=logit.softmax(-1)[:, 1].numpy(), logits=logit.numpy(),
-            labels=position_labels(encoding, n), layout=Layout(len(encoding), n),
-            attention=torch.cat(maps).numpy() if attention else None)
+            labels=position_labels(encoding, n), layout=layout,
+            attention=torch.cat(maps).numpy() if attention is True else None,
+            maps=compute_maps(wanted) if wanted else {},
+            compute_maps=compute_maps if self.config.architecture == "td-uniter" else None)
+
+    def _forward(self, prepared: PreparedScene, encoding: Encoding, candidates,
+                 attention: bool):
+        batch = scene_batch(encoding.ids, prepared.regions, prepared.region_loc, candidates,
+                            regions_encoded=True)
+        return self.model(batch, output_attentions=attention)
+
+    def chunk_size(self, length: int) -> int:
+        """Candidates per forward: as many as fit the memory budget, at most `max_batch`."""
+        c = self.config
+        width = 6 * c.hidden_size + 2 * c.intermediate_size
+        square = c.num_heads * length * (2 + (c.num_layers if c.geometry_bias else 0))
+        per_sequence = 4 * length * (width + square)
+        return int(max(1, min(self.max_batch, MEMORY_BUDGET_BYTES // per_sequence)))
+
+    def _map_bytes(self, length: int) -> int:
+        return 4 * self.config.num_layers * self.config.num_heads * length * length

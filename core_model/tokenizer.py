@@ -6,6 +6,7 @@ Loads offline from a folder only; tdu never downloads from a model hub.
 
 from __future__ import annotations
 
+import unicodedata
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +20,10 @@ class TokenizerError(ValueError):
 
 class EmptyInstructionError(TokenizerError):
     pass
+
+
+class NothingToReadError(EmptyInstructionError):
+    """Every word piece is [UNK] or punctuation: any score would be a guess from the regions."""
 
 
 @dataclass
@@ -118,6 +123,9 @@ class InstructionTokenizer:
         """[CLS] pieces [SEP], truncated to `max_len` pieces with a warning, never an error."""
         if not isinstance(text, str):
             raise TokenizerError(f"an instruction must be a string, not {type(text).__name__}")
+        # BERT's normaliser deletes control characters, which glues "red\x00can" into one
+        # word; a space in their place keeps the words and every character offset.
+        text = "".join(" " if unicodedata.category(c) in ("Cc", "Cf") else c for c in text)
         if not text.strip():
             raise EmptyInstructionError("the instruction is empty: type what the robot should "
                                         "fetch, e.g. 'grab the red can in the upper left box'")
@@ -154,6 +162,17 @@ class InstructionTokenizer:
                         truncated=original > limit, original_length=original,
                         piece_word=[None if w is None else index[w] for w in word_ids])
 
+    @staticmethod
+    def check_readable(encoding: Encoding) -> Encoding:
+        """The encoding, or NothingToReadError when no piece is a known word: the scorer refuses
+        to rank regions for "?!..." or an all-[UNK] line rather than report a confident p."""
+        if not any(_readable(p) for p in encoding.pieces[1:-1]):
+            raise NothingToReadError(
+                f"nothing to read in {encoding.text!r}: every word piece is [UNK] or "
+                f"punctuation ({' '.join(encoding.pieces[1:-1])}); this model reads English "
+                f"words")
+        return encoding
+
     def save(self, folder: str | Path) -> None:
         self._hf.save_pretrained(str(folder))
 
@@ -162,6 +181,11 @@ class InstructionTokenizer:
         import hashlib
         vocab = sorted(self._hf.get_vocab().items(), key=lambda kv: kv[1])
         return hashlib.sha256("\n".join(k for k, _ in vocab).encode()).hexdigest()[:16]
+
+
+def _readable(piece: str) -> bool:
+    return piece != "[UNK]" and any(unicodedata.category(c)[0] not in "PSZ"
+                                    for c in piece.removeprefix("##"))
 
 
 def default_tokenizer_path_hint() -> str:

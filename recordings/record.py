@@ -112,9 +112,11 @@ def log_case(rec: rr.RecordingStream, step: int, scorer: Scorer, case: Case,
     """One sample step. Returns False when the scene's p for the candidate differs from the
     prediction's (e.g. the checkpoint changed since `tdu eval`)."""
     pred, scene = case.prediction, case.scene
+    cand = int(pred["cand_idx"])
     with_attention = scorer.config.architecture == "td-uniter"
-    result = scorer.score(scorer.prepare(scene), pred["instruction"], attention=with_attention)
-    cand, probs = int(pred["cand_idx"]), result.probs
+    result = scorer.score(scorer.prepare(scene), pred["instruction"],
+                          attention=[cand] if with_attention else False)
+    probs = result.probs
     p = float(probs[cand])
     failure = pred["outcome"] in FAILURES
     suggestions = (suggest(pred, scene.boxes, probs, result.encoding, case.gt_boxes)
@@ -167,7 +169,7 @@ def log_scene(rec: rr.RecordingStream, image: np.ndarray, boxes: np.ndarray, pro
 
 
 def log_attention(rec: rr.RecordingStream, result: ScoreResult, cand: int) -> None:
-    attn, layout = result.attention[cand], result.layout
+    attn, layout = result.attention_of(cand), result.layout
     words = attn[:, :, :layout.text_len, layout.regions]
     rec.log(bp.ATTENTION, rr.Tensor(words.astype(np.float16), dim_names=bp.DIM_NAMES))
     rows = list(result.encoding.pieces)

@@ -118,7 +118,8 @@ def test_batched_scoring_equals_one_candidate_at_a_time(tiny_model, tokenizer):
     result = scorer.score(scene, "grab the red bottle next to the blue can")
     prepared = scorer.prepare(scene)
     ids = tokenizer.encode("grab the red bottle next to the blue can").ids
-    singles = [tiny_model(scene_batch(ids, prepared.regions, prepared.region_loc, [k])).probs
+    singles = [tiny_model(scene_batch(ids, prepared.regions, prepared.region_loc, [k],
+                                      regions_encoded=True)).probs
                for k in range(len(scene))]
     np.testing.assert_allclose(result.probs, torch.cat(singles).detach().numpy(), atol=1e-5,
                                rtol=0)

@@ -142,7 +142,7 @@ BAD_LINES = [
     ({"image_file": "/etc/passwd", "objects": []}, "inside image_file/"),
     ({"image_file": "7.png", "objects": {"a": 1}}, "\"objects\" must be a list"),
     ({"image_file": "missing.png", "objects": []}, "file not found"),
-    ({"image_file": "broken.png", "objects": []}, "not a readable PNG or JPEG"),
+    ({"image_file": "broken.png", "objects": []}, "not a readable PNG, JPEG"),
     ({"image_file": "1.png", "width": 640, "height": 480, "objects": []}, "640x480"),
 ]
 

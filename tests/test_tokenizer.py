@@ -4,7 +4,12 @@ import shutil
 
 import pytest
 
-from core_model.tokenizer import EmptyInstructionError, InstructionTokenizer, TokenizerError
+from core_model.tokenizer import (
+    EmptyInstructionError,
+    InstructionTokenizer,
+    NothingToReadError,
+    TokenizerError,
+)
 
 
 def test_split_word_is_reported(tokenizer):
@@ -30,7 +35,7 @@ def test_uppercase_is_folded_by_the_uncased_vocabulary(tokenizer):
     assert tokenizer.encode("GRAB The Red CAN").ids == tokenizer.encode("grab the red can").ids
 
 
-@pytest.mark.parametrize("text", ["", "   ", "\n\t"])
+@pytest.mark.parametrize("text", ["", "   ", "\n\t", "\u200b\x00"])
 def test_empty_instruction_is_a_clear_error(tokenizer, text):
     with pytest.raises(EmptyInstructionError, match="empty"):
         tokenizer.encode(text)
@@ -38,7 +43,24 @@ def test_empty_instruction_is_a_clear_error(tokenizer, text):
 
 def test_instruction_without_pieces_is_a_clear_error(tokenizer):
     with pytest.raises(EmptyInstructionError, match="no word pieces"):
-        tokenizer.encode("\u200b\u200b")
+        tokenizer.encode("\u0301\u0301")   # combining accents alone: stripped by BERT
+
+
+@pytest.mark.parametrize("text", ["?!.,;:-...!!!", "\U0001F34C \U0001F34C", "@@@ ###"])
+def test_instruction_with_nothing_to_read_is_refused(tokenizer, text):
+    with pytest.raises(NothingToReadError, match="nothing to read"):
+        tokenizer.check_readable(tokenizer.encode(text))
+
+
+def test_some_unknown_words_are_still_read(tokenizer):
+    encoding = tokenizer.check_readable(tokenizer.encode("grab the \U0001F34C"))
+    assert [w.unknown for w in encoding.words] == [False, False, True]
+
+
+def test_control_characters_separate_words(tokenizer):
+    glued = tokenizer.encode("grab the red\x00can\u200bnow")
+    assert glued.pieces[1:-1] == ["grab", "the", "red", "can", "now"]
+    assert [w.text for w in glued.words] == ["grab", "the", "red", "can", "now"]
 
 
 def test_over_long_instruction_is_truncated_with_a_warning(tokenizer):

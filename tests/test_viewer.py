@@ -213,8 +213,8 @@ def test_attention_views_are_core_model_attention(scorer, layer, head):
     result = session.score("pick up the blue can")
     options = ViewOptions(layer=layer, head=head, word=2)
     k = 1
-    views = attention_views(result, k, options)
-    attn = result.attention[k]
+    views = attention_views(result, k, options)   # maps computed on request, for k alone
+    attn = scorer.score(session.loaded.prepared, "pick up the blue can", attention=True).attention[k]
     np.testing.assert_allclose(views.matrix, select(attn, layer, head), atol=1e-6)
     np.testing.assert_allclose(views.word_regions,
                                word_to_regions(attn, result.layout, layer, head)[2], atol=1e-6)
@@ -323,7 +323,7 @@ def test_bad_uploads_leave_the_scene_and_say_why(server, scorer, tmp_path):
         b"\x08\x02\x00\x00\x00" + b"\x00" * 64
     ok, png = cv2.imencode(".png", np.zeros((40, 40, 3), np.uint8))
     for name, data, message in [("empty.png", b"", "empty"),
-                                ("notes.txt", b"hello, not an image", "not a readable image"),
+                                ("notes.txt", b"hello, not an image", "not a PNG, JPEG"),
                                 ("cut.png", png.tobytes()[:60], "not a readable image"),
                                 ("huge.png", big, "20000 x 20000")]:
         assert not page.load_upload(name, data)

@@ -49,7 +49,7 @@ class AttentionViews:
 def attention_views(result: ScoreResult, candidate: int, options: ViewOptions) -> AttentionViews:
     """What the page shows of one candidate's sequence, for the chosen layer and head."""
     layout = result.layout
-    matrix = select(result.attention[candidate], options.layer, options.head)
+    matrix = select(result.attention_of(candidate), options.layer, options.head)
     return AttentionViews(matrix=matrix, target_words=matrix[layout.target, :layout.text_len],
                           word_regions=None if options.word is None
                           else matrix[options.word, layout.regions])
@@ -98,7 +98,7 @@ class Session:
         self.instruction = instruction
         self.result = None
         with self.scoring_lock:
-            result = self.scorer.score(self.loaded.prepared, instruction, attention=True)
+            result = self.scorer.score(self.loaded.prepared, instruction)  # maps: on request
         self.result = result
         if self.options.word is not None and self.options.word >= result.layout.text_len:
             self.options.word = None
