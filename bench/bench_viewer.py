@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import os
 import socket
-import threading
 import time
 
 import numpy as np
@@ -48,8 +47,7 @@ def time_page(server: viser.ViserServer, scorer: Scorer, scene: Scene, texts: li
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]]:
     """Per set_instruction: wall ms, thread CPU ms, wall ms inside Scorer.score; and the
     probabilities per text."""
-    page = InteractivePage(server.gui, server.scene, scorer, StartScene(scene, "bench", texts),
-                           scoring_lock=threading.Lock())
+    page = InteractivePage(server.gui, server.scene, scorer, StartScene(scene, "bench", texts))
     scoring: list[float] = []
     score = scorer.score
 

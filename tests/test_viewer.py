@@ -280,8 +280,7 @@ def server():
 
 def make_page(server, scorer, scene=None, examples=("grab the red can", "pick up the box")):
     return InteractivePage(server.gui, server.scene, scorer,
-                           StartScene(scene or small_scene(), "test scene", list(examples)),
-                           scoring_lock=__import__("threading").Lock())
+                           StartScene(scene or small_scene(), "test scene", list(examples)))
 
 
 def table_probs(page) -> dict[int, float]:

@@ -147,7 +147,7 @@ def test_page_agrees_with_the_scorer(browser, app, scorer, tmp_path):
     bad.write_bytes(b"this is not an image")
     page.locator("input[type=file]").first.set_input_files(str(bad))
     page.get_by_text("Upload refused").first.wait_for(timeout=15_000)
-    assert "not a readable image" in page.content()
+    assert "is not a PNG, JPEG, BMP, WebP or TIFF image" in page.content()
     box.fill("grab the black jar")
     third = scorer.score(prepared, "grab the black jar")
     assert wait_for(lambda: agrees(page, third.probs))

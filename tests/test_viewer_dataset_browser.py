@@ -45,7 +45,7 @@ def served(run, tmp_path):  # noqa: F811
         line = proc.stdout.readline()
     assert f"http://127.0.0.1:{port}/" in line, proc.stderr.read()
     failures = [r for r in read_predictions(preds) if r["outcome"] in ("FP", "FN")]
-    yield f"http://127.0.0.1:{port}/", labels, failures
+    yield line.split(" at ")[-1].strip(), labels, failures   # the printed URL, with its token
     proc.send_signal(signal.SIGINT)
     proc.communicate(timeout=60)
 

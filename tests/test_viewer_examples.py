@@ -52,7 +52,7 @@ def test_view_generated_scene_serves_the_page_and_stops(checkpoint, tmp_path):  
             lines.append(line)
             match = re.search(r"tdu-viewer: serving .* at (http://\S+)", line)
             url = match.group(1) if match else None
-        assert url == f"http://127.0.0.1:{port}/", "".join(lines)
+        assert url.startswith(f"http://127.0.0.1:{port}/?websocket="), "".join(lines)
         with urllib.request.urlopen(url, timeout=30) as page:
             assert page.status == 200 and b"<html" in page.read().lower()
         regions = json.loads((tmp_path / "scene" / "regions.json").read_text())

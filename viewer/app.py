@@ -7,6 +7,7 @@ PageApp is the server either mode runs on (dataset mode's page is in dataset_mod
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -21,7 +22,9 @@ from core_model.boxes import BoxError
 from core_model.scene import SceneError, decode_image
 from core_model.tokenizer import TokenizerError
 
+from .access import ConnectionGuard, new_token
 from .regions import propose_regions
+from .scheduler import ScoringQueue, free_cores
 from .state import Session
 from .views import AttentionPanel, CandidateTable, ImageView, InstructionBox, esc, text_html
 
@@ -76,12 +79,14 @@ class InteractivePage:
     callbacks from viser's thread pool and the debounce timer never interleave."""
 
     def __init__(self, gui: viser.GuiApi, scene_api: viser.SceneApi, scorer: Scorer,
-                 start: StartScene, scoring_lock: threading.Lock,
+                 start: StartScene, scoring: ScoringQueue | None = None,
                  notify: Callable[[str, str], None] = lambda title, body: None,
                  camera: viser.CameraHandle | None = None):
         self.lock = threading.RLock()
         self.camera = camera
-        self.session = Session(scorer, scoring_lock)
+        self.scoring = scoring          # None: score on the debounce timer's thread
+        self.typed = 0                  # instructions typed so far: a newer one makes older stale
+        self.session = Session(scorer)
         self.notify = notify
         self.session.load(start.scene, start.name, start.examples)
         self.last_ms: float | None = None
@@ -97,9 +102,9 @@ class InteractivePage:
         side.dock_left()
         side.set_width(430)
         self.status = gui.add_html("")
-        self.debounce = Debouncer(DEBOUNCE_S, self.set_instruction)
+        self.debounce = Debouncer(DEBOUNCE_S, self._queue_instruction)
         with gui.add_folder("Instruction"):
-            self.instruction = InstructionBox(gui, start.examples, self.debounce)
+            self.instruction = InstructionBox(gui, start.examples, self._typed)
         with gui.add_folder("Boxes"):
             self.threshold = gui.add_slider("Threshold", 0.0, 1.0, 0.01,
                                             self.session.options.threshold)
@@ -109,7 +114,7 @@ class InteractivePage:
         self.table = CandidateTable(gui, self.pick)
         with gui.add_folder("Image"):
             self.upload = gui.add_upload_button("Upload image", mime_type="image/*",
-                                                hint=f"PNG or JPEG, up to "
+                                                hint=f"PNG, JPEG, BMP, WebP or TIFF, up to "
                                                 f"{MAX_UPLOAD_BYTES // 1_000_000} MB and "
                                                 f"{MAX_UPLOAD_PIXELS // 1_000_000} MP; "
                                                 f"regions are proposed anew")
@@ -122,11 +127,26 @@ class InteractivePage:
             camera.on_update(self._camera_moved)
 
     # --- events (each takes the lock, updates the session, redraws what changed) ---
-    def set_instruction(self, text: str) -> None:
+    def _typed(self, text: str) -> None:
+        self.typed += 1
+        self.debounce(text)
+
+    def _queue_instruction(self, text: str) -> None:
+        version = self.typed
+        if self.scoring is None:
+            self.set_instruction(text, version)
+        else:
+            self.scoring.submit(id(self), lambda: self.set_instruction(text, version))
+
+    def set_instruction(self, text: str, version: int | None = None) -> None:
+        """Score `text` and redraw; a result whose instruction was retyped meanwhile (`version`
+        older than `typed`) is dropped, so the page never shows a stale ranking."""
         with self.lock:
             t0 = time.perf_counter()
             try:
                 result = self.session.score(text)
+                if version is not None and version != self.typed:
+                    return
                 self.attention.set_words(result.encoding)
                 self.instruction.show(result.encoding)
             except TokenizerError as exc:
@@ -176,6 +196,8 @@ class InteractivePage:
     def close(self) -> None:
         """The tab went away: drop a pending rescore."""
         self.debounce.cancel()
+        if self.scoring is not None:
+            self.scoring.cancel(id(self))
 
     # --- drawing ---
     def _fit_camera(self) -> None:
@@ -215,15 +237,30 @@ class Page(Protocol):
     def close(self) -> None: ...
 
 
-def open_server(host: str, port: int) -> viser.ViserServer:
-    """viser on exactly `port` (PortTaken otherwise), with the share tunnel switched off and
-    the scene set up for an image whose rows run down the screen."""
+def check_port_free(host: str, port: int) -> None:
+    """PortTaken now, before the command creates anything (a label store) for a server that
+    cannot start."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind((host, port))
+        except OSError as exc:
+            raise PortTaken(f"port {port} on {host} is in use ({exc.strerror}); pass another "
+                            f"--port") from exc
+
+
+def open_server(host: str, port: int, guard: ConnectionGuard) -> viser.ViserServer:
+    """viser on exactly `port` (PortTaken otherwise), serving only connections `guard` lets
+    through, with the share tunnel switched off and the scene set up for an image whose rows
+    run down the screen."""
     server = viser.ViserServer(host=host, port=port, label="tdu-viewer", verbose=False)
     if server.get_port() != port:
         actual = server.get_port()
         server.stop()
         raise PortTaken(f"port {port} is in use (viser would have moved to {actual}); pass "
                         f"another --port")
+    guard.attach(server)
     # Any tab could otherwise ask viser to open a public tunnel through share.viser.studio.
     server._websock_server.unregister_handler(viser._messages.ShareUrlRequest)
     server.scene.set_up_direction("-y")
@@ -235,16 +272,19 @@ class PageApp:
     """A server on which every connecting tab gets its own page, built on `client.gui` and
     `client.scene` by `make_page`, so two people never see each other's state."""
 
-    def __init__(self, make_page: Callable[[viser.ClientHandle], Page], host: str, port: int):
+    def __init__(self, make_page: Callable[[viser.ClientHandle], Page], host: str, port: int,
+                 require_token: bool = True):
         self.make_page = make_page
         self.pages: dict[int, Page] = {}
-        self.server = open_server(host, port)
+        self.guard = ConnectionGuard(host, port, new_token() if require_token else None)
+        self.server = open_server(host, port, self.guard)
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
 
     @property
     def url(self) -> str:
-        return f"http://{self.server.get_host()}:{self.server.get_port()}/"
+        """The page's address, with the token that opens its WebSocket."""
+        return self.guard.page_url()
 
     def _connect(self, client: viser.ClientHandle) -> None:
         self.pages[client.client_id] = self.make_page(client)
@@ -267,13 +307,21 @@ class ViewerApp(PageApp):
     """Interactive mode: every tab starts on the command line's scene."""
 
     def __init__(self, scorer: Scorer, start: StartScene, host: str = "127.0.0.1",
-                 port: int = 8080):
+                 port: int = 8080, require_token: bool = True, workers: int | None = None):
         self.scorer, self.start_scene = scorer, start
-        self.scoring_lock = threading.Lock()
         scorer.prepare(start.scene)   # a scene this model cannot read fails now, not per tab
-        super().__init__(self._page, host, port)
+        # one worker per free core, each forward on one torch thread (viewer/cli.py)
+        self.scoring = ScoringQueue(workers or free_cores())
+        try:
+            super().__init__(self._page, host, port, require_token)
+        except BaseException:
+            self.scoring.stop()
+            raise
 
     def _page(self, client: viser.ClientHandle) -> InteractivePage:
         return InteractivePage(client.gui, client.scene, self.scorer, self.start_scene,
-                               self.scoring_lock, notify=red_notice(client),
-                               camera=client.camera)
+                               self.scoring, notify=red_notice(client), camera=client.camera)
+
+    def stop(self) -> None:
+        super().stop()
+        self.scoring.stop()

@@ -54,6 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default "
                    "127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--no-token", action="store_true",
+                   help="serve without the URL's token (any local program, and any web page "
+                   "served from this address, can then use the viewer)")
     return p
 
 
@@ -87,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         scene, examples = scene_from_files(args.image, args.regions)
         name = args.image.name if args.image else "example scene"
         app = ViewerApp(scorer, StartScene(scene, name, examples), host=args.host,
-                        port=args.port)
+                        port=args.port, require_token=not args.no_token)
     except (CheckpointError, SceneError, PortTaken, OSError) as exc:
         print(f"tdu-viewer: {exc}", file=sys.stderr)
         return 2
@@ -106,7 +109,7 @@ def serve_dataset(args: argparse.Namespace) -> int:
     from recordings.labels import LabelStore, LabelStoreError
     from recordings.source import SourceError
 
-    from .app import PortTaken
+    from .app import PortTaken, check_port_free
     from .browse import BrowseError
     from .dataset_mode import DatasetApp
     from .samples import DataSource
@@ -122,6 +125,7 @@ def serve_dataset(args: argparse.Namespace) -> int:
         print(f"tdu-viewer: --size is paper, all or a count, not {args.size!r}", file=sys.stderr)
         return 2
     try:
+        check_port_free(args.host, args.port)
         checkpoint = args.checkpoint or default_checkpoint()
         scorer = Scorer.from_checkpoint(checkpoint, dtype=getattr(torch, args.dtype))
         labels = LabelStore(args.labels) if args.labels else None
@@ -130,7 +134,7 @@ def serve_dataset(args: argparse.Namespace) -> int:
                                  size=None if args.size == "all" else args.size,
                                  data_seed=args.data_seed, features=args.features)
         app = DatasetApp(source, failures=args.failures, labels=labels, host=args.host,
-                         port=args.port)
+                         port=args.port, require_token=not args.no_token)
     except (CheckpointError, DataConfigError, SceneError, SourceError, LabelStoreError,
             BrowseError, PortTaken, OSError) as exc:
         print(f"tdu-viewer: {exc}", file=sys.stderr)
@@ -156,7 +160,10 @@ def serve(app: PageApp, host: str, what: str, power: str = "use the viewer and u
     event's own lock, held by that thread, and hangs (a rare CI failure on SIGTERM)."""
     if host not in LOCAL_HOSTS:
         print(f"WARNING: listening on {host}: anyone who can reach this machine on that "
-              f"network can {power}.", file=sys.stderr)
+              f"network and has the URL's token can {power}.", file=sys.stderr)
+    if app.guard.token is None:
+        print(f"WARNING: --no-token: any program on this machine, and any web page served from "
+              f"{host}:{app.guard.port}, can {power}.", file=sys.stderr)
     received: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: received.append(signum))

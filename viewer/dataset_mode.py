@@ -283,14 +283,15 @@ class DatasetApp(PageApp):
     """Dataset mode's server; `labels` (failures only) turns on the labelling controls."""
 
     def __init__(self, source: DataSource, *, failures: bool = False,
-                 labels: LabelStore | None = None, host: str = "127.0.0.1", port: int = 8080):
+                 labels: LabelStore | None = None, host: str = "127.0.0.1", port: int = 8080,
+                 require_token: bool = True):
         if labels is not None and not failures:
             raise ValueError("labelling is of failures: pass failures=True with labels")
         self.source, self.failures, self.labels = source, failures, labels
         self.scoring_lock = threading.Lock()
         first = Browser(source.predictions, FAILURE_CELLS if failures else CELLS).current
         source.scorer.prepare(source.scene(first))   # a model that cannot read it fails now
-        super().__init__(self._page, host, port)
+        super().__init__(self._page, host, port, require_token)
 
     def _page(self, client: viser.ClientHandle) -> DatasetPage:
         labeller = (None if self.labels is None else
