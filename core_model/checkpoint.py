@@ -7,6 +7,7 @@ field, a parameter of the wrong shape, a different vocabulary) raises Checkpoint
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +38,8 @@ def save_checkpoint(folder: str | Path, model: TargetDependentUniter,
              .detach().contiguous().cpu() for k, v in model.state_dict().items()}
     tmp = folder / (WEIGHTS + ".tmp")
     save_file(state, str(tmp), metadata={"format": FORMAT})
-    tmp.replace(folder / WEIGHTS)  # a reader never sees half a file
+    tmp.chmod(0o666 & ~current_umask())  # safetensors writes 0600; the folder's other files
+    tmp.replace(folder / WEIGHTS)        # follow the umask. A reader never sees half a file.
     tokenizer.save(folder / TOKENIZER_DIR)
     cfg = model.config
     meta = {
@@ -51,6 +53,12 @@ def save_checkpoint(folder: str | Path, model: TargetDependentUniter,
     }
     (folder / CONFIG).write_text(json.dumps(meta, indent=2))
     return folder
+
+
+def current_umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def read_meta(folder: str | Path) -> dict[str, Any]:
@@ -130,6 +138,19 @@ def load_checkpoint(folder: str | Path, tokenizer: InstructionTokenizer | None =
                                   f"{list(tensor.shape)} in the model its config describes")
     model.load_state_dict({k: v.to(expected[k].dtype) for k, v in state.items()})
     return model.eval(), tokenizer, meta
+
+
+def load_training_state(path: Path) -> dict[str, Any]:
+    """A run's resume state (optimizer, schedule, RNG), or CheckpointError when the file is
+    truncated or is not one: torch.load's own error is a traceback about zip archives."""
+    try:
+        state = torch.load(path, weights_only=False)
+    except Exception as exc:  # torch raises RuntimeError, EOFError, UnpicklingError, ...
+        raise CheckpointError(f"{path} cannot be read ({str(exc).splitlines()[0]}); it may be "
+                              f"truncated: start the run anew, or restore the file") from exc
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{path} is not a tdu training state")
+    return state
 
 
 def drop_records_after(log: Path, step: int) -> None:

@@ -40,7 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    from .allocator import return_freed_memory
     from .checkpoint import CheckpointError
+    return_freed_memory()   # record and eval score scene after scene: see allocator.py
     try:
         return importlib.import_module(args._module).run(args) or 0
     except KeyboardInterrupt:

@@ -186,17 +186,26 @@ class SelfAttention(nn.Module):
         self.out = nn.Linear(config.hidden_size, config.hidden_size)
         self.attention_dropout = nn.Dropout(config.attention_dropout)
 
-    def forward(self, x: torch.Tensor, key_mask: torch.Tensor,
-                bias: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, x: torch.Tensor, key_mask: torch.Tensor, bias: torch.Tensor | None = None,
+                query: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """`query`: attend from that position alone (keys and values from all), [B, 1, H]."""
         b, length, h = x.shape
-        q, k, v = (t.view(b, length, self.num_heads, h // self.num_heads).transpose(1, 2)
-                   for t in self.qkv(x).split(h, dim=2))
+        if query is None:
+            q, k, v = self.qkv(x).split(h, dim=2)
+        else:
+            w_q, w_kv = self.qkv.weight.split([h, 2 * h])
+            b_q, b_kv = self.qkv.bias.split([h, 2 * h])
+            q = F.linear(x[:, query:query + 1], w_q, b_q)
+            k, v = F.linear(x, w_kv, b_kv).split(h, dim=2)
+            bias = None if bias is None else bias[:, :, query:query + 1]
+        q, k, v = (t.view(b, t.shape[1], self.num_heads, h // self.num_heads).transpose(1, 2)
+                   for t in (q, k, v))
         scores = (q @ k.transpose(-2, -1)) / math.sqrt(h // self.num_heads)
         if bias is not None:
             scores = scores + bias.to(scores.dtype)
         scores = scores.masked_fill(~key_mask[:, None, None, :], float("-inf"))
         probs = scores.softmax(dim=-1)
-        y = (self.attention_dropout(probs) @ v).transpose(1, 2).reshape(b, length, h)
+        y = (self.attention_dropout(probs) @ v).transpose(1, 2).reshape(b, q.shape[2], h)
         return self.out(y), probs
 
 
@@ -213,9 +222,11 @@ class TransformerLayer(nn.Module):
         self.ffn_norm = nn.LayerNorm(config.hidden_size, eps=eps)
         self.dropout = nn.Dropout(config.dropout)
 
-    def forward(self, x: torch.Tensor, key_mask: torch.Tensor,
-                bias: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        a, probs = self.attention(x, key_mask, bias)
+    def forward(self, x: torch.Tensor, key_mask: torch.Tensor, bias: torch.Tensor | None = None,
+                query: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        a, probs = self.attention(x, key_mask, bias, query)
+        if query is not None:
+            x = x[:, query:query + 1]
         x = self.attention_norm(x + self.dropout(a))
         x = self.ffn_norm(x + self.dropout(self.ffn_out(F.gelu(self.ffn_in(x)))))
         return x, probs
@@ -283,9 +294,11 @@ class TargetDependentUniter(nn.Module):
         return x, torch.cat([batch.text_mask, ones, batch.context_mask], dim=1)
 
     def encode(self, batch: Batch, features: torch.Tensor | None = None,
-               output_attentions: bool = False
+               output_attentions: bool = False, only: int | None = None
                ) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, ...] | None]:
-        """Final hidden states [B, L, H], key mask [B, L], per-layer attention (on request)."""
+        """Final hidden states [B, L, H], key mask [B, L], per-layer attention (on request).
+        `only`: the last layer computes that position alone, [B, 1, H]: exact for a head that
+        reads one token, and it skips most of the last layer's work."""
         x, key_mask = self.embed(batch, features)
         biases = [None] * len(self.layers)
         if self.geometry_bias is not None:
@@ -293,22 +306,31 @@ class TargetDependentUniter(nn.Module):
                                batch.region_loc[batch.context_index]], dim=1)
             biases = self.geometry_bias(boxes, batch.input_ids.shape[1])
         attentions = []
-        for layer, bias in zip(self.layers, biases, strict=True):
-            x, probs = layer(x, key_mask, bias)
+        last = len(self.layers) - 1
+        for i, (layer, bias) in enumerate(zip(self.layers, biases, strict=True)):
+            x, probs = layer(x, key_mask, bias, only if i == last else None)
             if output_attentions:
                 attentions.append(probs)
         return x, key_mask, tuple(attentions) if output_attentions else None
 
+    def head_token(self, text_len: int) -> int:
+        """The position the head reads: [CLS], or the target token right after the text."""
+        return 0 if self.config.head_source == "cls" else text_len
+
     def head(self, hidden: torch.Tensor, text_len: int) -> torch.Tensor:
         """Two-way logits from the pooled [CLS] (or the target token): the ITM head in
         pretraining, the MLU-FI classifier in fine-tuning."""
-        token = 0 if self.config.head_source == "cls" else text_len
-        return self.classifier(torch.tanh(self.pooler(hidden[:, token])))
+        return self.classifier(torch.tanh(self.pooler(hidden[:, self.head_token(text_len)])))
 
     def forward(self, batch: Batch, output_attentions: bool = False,
                 output_hidden: bool = False) -> ModelOutput:
-        x, key_mask, attentions = self.encode(batch, output_attentions=output_attentions)
-        logits = self.head(x, batch.input_ids.shape[1])
+        text_len = batch.input_ids.shape[1]
+        if output_attentions or output_hidden:
+            x, key_mask, attentions = self.encode(batch, output_attentions=output_attentions)
+            logits = self.head(x, text_len)
+        else:   # only the head's token through the last layer
+            x, key_mask, attentions = self.encode(batch, only=self.head_token(text_len))
+            logits = self.classifier(torch.tanh(self.pooler(x[:, 0])))
         loss = (F.cross_entropy(logits.float(), batch.labels)
                 if batch.labels is not None else None)
         return ModelOutput(logits=logits, loss=loss, attentions=attentions,

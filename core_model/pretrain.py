@@ -25,7 +25,13 @@ from tqdm import tqdm
 
 from .batching import pad_ids, pad_index
 from .boxes import iou_matrix
-from .checkpoint import CheckpointError, drop_records_after, load_checkpoint, save_checkpoint
+from .checkpoint import (
+    CheckpointError,
+    drop_records_after,
+    load_checkpoint,
+    load_training_state,
+    save_checkpoint,
+)
 from .config import ModelConfig
 from .dataset import ImageRegions, detect_regions, image_regions
 from .ipot import ot_distance
@@ -347,7 +353,7 @@ def heads_from(model: Pretrainer, run: Path) -> None:
     gradients would first scramble the CNN they sit on."""
     if not (run / "latest.pt").is_file():
         return
-    trained = torch.load(run / "latest.pt", weights_only=False)["model"]
+    trained = load_training_state(run / "latest.pt")["model"]
     own = model.state_dict()
     heads = {k: v for k, v in trained.items()
              if k.startswith("heads.") and k in own and own[k].shape == v.shape}
@@ -363,7 +369,7 @@ def detector_accuracy(run: str | Path, root: str | Path, split: str = "test") ->
     backbone, tokenizer, _ = load_checkpoint(run / "backbone")
     corpus = PretrainCorpus([root], backbone.config, tokenizer, progress=False, split=split)
     model = Pretrainer(backbone, len(corpus.kinds), len(corpus.colours))
-    model.load_state_dict(torch.load(run / "latest.pt", weights_only=False)["model"])
+    model.load_state_dict(load_training_state(run / "latest.pt")["model"])
     model.eval()
     hits = {"kind": [], "colour": []}
     for key in corpus.keys:
@@ -403,7 +409,7 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
     optimizer = make_optimizer(model, cfg)
     step, wall = 0, 0.0
     if resume:
-        state = torch.load(state_path, weights_only=False)
+        state = load_training_state(state_path)
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         step, wall = state["step"], state.get("wall_seconds", 0.0)

@@ -23,7 +23,13 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from .architectures import build_model
-from .checkpoint import CheckpointError, drop_records_after, load_checkpoint, save_checkpoint
+from .checkpoint import (
+    CheckpointError,
+    drop_records_after,
+    load_checkpoint,
+    load_training_state,
+    save_checkpoint,
+)
 from .config import ModelConfig
 from .dataset import DataConfigError, MLUFIDataset, training_order
 from .evaluate import confusion, predict
@@ -254,7 +260,7 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
         if meta["model"] != model_config.to_dict():
             raise CheckpointError(f"{latest} was trained with another model config; resume "
                                   f"with the same --config")
-        state = torch.load(latest / STATE_FILE, weights_only=False)
+        state = load_training_state(latest / STATE_FILE)
         cfg = TrainConfig(**{**state["train_config"], "steps": cfg.steps})
     else:
         model = initial_model(model_config, cfg, tokenizer)

@@ -32,13 +32,31 @@ def table3(counts: dict[str, int]) -> str:
     return "\n".join(lines)
 
 
+def nothing_matches(store, filters: dict[str, str | None]) -> str:
+    """Why a filtered summary is empty: a mistyped or missing folder reads as zero errors."""
+    labels = store.labels()
+    said = []
+    for name, value in filters.items():
+        if value is None:
+            continue
+        missing = name != "split" and not Path(value).exists()
+        known = sorted({getattr(lab.key, name) for lab in labels})
+        said.append(f"--{name} {value}" + (" (no such folder)" if missing else "")
+                    + f"; the store has labels of {', '.join(known) if known else 'nothing yet'}")
+    return "no labels match " + "; ".join(said)
+
+
 def run(args: argparse.Namespace) -> int:
     from .labels import LabelStore, LabelStoreError
     filters = {"dataset": args.dataset, "checkpoint": args.checkpoint, "split": args.split}
     try:
         with LabelStore(args.labels, create=False) as store:
             if args.action == "summary":
-                print(table3(store.summary(**filters)))
+                counts = store.summary(**filters)
+                if not sum(counts.values()) and any(filters.values()):
+                    print(f"tdu labels: {nothing_matches(store, filters)}", file=sys.stderr)
+                    return 2
+                print(table3(counts))
                 return 0
             active = {k: v for k, v in filters.items() if v is not None}
             text = store.export(args.format, history=args.history, **active)

@@ -304,7 +304,7 @@ class LabelStore:
             out = io.StringIO()
             writer = csv.DictWriter(out, fieldnames=FIELDS, lineterminator="\n")
             writer.writeheader()
-            writer.writerows(rows)
+            writer.writerows({k: _csv_cell(v) for k, v in row.items()} for row in rows)
             return out.getvalue()
         raise LabelStoreError(f"unknown export format {fmt!r}: use csv or json")
 
@@ -319,11 +319,26 @@ def _label(row: sqlite3.Row) -> Label:
                  row["time"], row["id"])
 
 
+# A spreadsheet runs a cell that starts with one of these as a formula ("=HYPERLINK(...)" in a
+# labeller's note): the export quotes it with a leading apostrophe, which spreadsheets hide. A
+# cell that starts with an apostrophe gets one more, so reading the export back is exact.
+QUOTED_STARTS = ("=", "+", "-", "@", "\t", "\r", "'")
+
+
+def _csv_cell(value):
+    return f"'{value}" if isinstance(value, str) and value.startswith(QUOTED_STARTS) else value
+
+
+def _csv_value(cell: str) -> str:
+    return cell[1:] if cell.startswith("'") and cell[1:].startswith(QUOTED_STARTS) else cell
+
+
 def read_export(text: str, fmt: str) -> list[dict]:
     """Rows of an export, as `Label.row()` dicts (CSV's empty cells read back as None)."""
     if fmt == "json":
         return json.loads(text)
     if fmt == "csv":
         rows = list(csv.DictReader(io.StringIO(text)))
-        return [{k: (v if v != "" or k == "note" else None) for k, v in r.items()} for r in rows]
+        return [{k: (_csv_value(v) if v != "" or k == "note" else None) for k, v in r.items()}
+                for r in rows]
     raise LabelStoreError(f"unknown export format {fmt!r}: use csv or json")

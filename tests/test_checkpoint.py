@@ -31,6 +31,12 @@ def test_round_trip_is_bit_exact(checkpoint, tiny_model, tokenizer):
     assert np.array_equal(a, b)
 
 
+def test_weights_get_the_same_permissions_as_the_other_files(checkpoint):
+    modes = {p.name: p.stat().st_mode & 0o777 for p in (checkpoint / "model.safetensors",
+                                                         checkpoint / "config.json")}
+    assert modes["model.safetensors"] == modes["config.json"], modes
+
+
 def test_missing_folder_and_files(tmp_path, checkpoint):
     with pytest.raises(CheckpointError, match="not a folder"):
         load_checkpoint(tmp_path / "nowhere")

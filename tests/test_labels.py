@@ -98,6 +98,16 @@ def test_exports_parse_back_to_the_same_rows(store, fmt):
         store.export("xml")
 
 
+def test_csv_export_quotes_cells_a_spreadsheet_would_run(store):
+    notes = ['=HYPERLINK("http://evil.example.com","x")', "+1+2", "-3", "@SUM(A1)", "'=kept"]
+    for i, note in enumerate(notes):
+        store.save(key(i), "OCE", note)
+    text = store.export("csv")
+    cells = [row.split(",", 5)[5] for row in text.splitlines()[1:]]
+    assert all(c.lstrip('"').startswith("'") for c in cells), cells
+    assert [r["note"] for r in read_export(text, "csv")] == notes
+
+
 def test_a_key_made_from_paths_names_the_folder_absolutely(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     k = LabelKey.of("data", "test", "s1", "run/best")
@@ -255,6 +265,10 @@ def test_tdu_labels_summary_prints_table3_and_export_writes_files(tmp_path, caps
         assert tdu(["labels", "export", "--labels", str(path), "--format", fmt, "-o",
                     str(out)]) == 0
         assert read_export(out.read_text(), fmt) == rows
+    assert tdu(["labels", "summary", "--labels", str(path), "--dataset",
+                str(tmp_path / "no-such-folder")]) == 2
+    err = capsys.readouterr().err
+    assert "no labels match" in err and "no such folder" in err and "/data" in err
     assert tdu(["labels", "summary", "--labels", str(tmp_path / "none.sqlite")]) == 2
     assert "no label store" in capsys.readouterr().err
     assert not (tmp_path / "none.sqlite").exists()

@@ -300,3 +300,20 @@ def test_text_side_starts_from_minilm(tokenizer):
     with pytest.raises(TextInitError, match="no model.safetensors"):
         apply_text_init(TargetDependentUniter(make_config("tiny", text_init="/nonexistent")),
                         tokenizer)
+
+
+@pytest.mark.parametrize("overrides", [dict(head_source="cls"), dict(head_source="target"),
+                                       dict(head_source="target", geometry_bias=True)])
+def test_the_last_layer_for_the_heads_token_alone_is_exact(overrides):
+    """forward() runs only the head's token through the last layer; the logits must equal those
+    of the whole last layer (what output_hidden computes), padding included."""
+    torch.manual_seed(0)
+    model = TargetDependentUniter(make_config("tiny", num_layers=3, **overrides)).eval()
+    if model.geometry_bias is not None:
+        torch.nn.init.normal_(model.geometry_bias.mlp[-1].weight, std=0.5)   # not the zero start
+    batch = make_batch(model, extra_text=2, extra_regions=3)
+    with torch.no_grad():
+        fast = model(batch).logits
+        full = model(batch, output_hidden=True).logits
+    torch.testing.assert_close(fast, full, atol=1e-5, rtol=0)
+    assert fast.shape == (batch.size, 2) and not torch.allclose(fast[0], fast[1])

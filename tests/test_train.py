@@ -80,6 +80,16 @@ def test_an_existing_run_is_not_overwritten(toy, tmp_path):
               progress=False)
 
 
+def test_a_truncated_trainer_state_is_a_clear_error(toy, tmp_path):
+    """CheckpointError, which the tdu command prints as one line (core_model/cli.py)."""
+    train(toy, tmp_path / "run", micro_config(), recipe(steps=4), progress=False, stop_at=2)
+    state = tmp_path / "run" / "latest" / "trainer_state.pt"
+    state.write_bytes(state.read_bytes()[:1000])      # killed while the disk filled up
+    with pytest.raises(CheckpointError, match="trainer_state.pt cannot be read.*truncated"):
+        train(toy, tmp_path / "run", micro_config(), recipe(steps=4), resume=True,
+              progress=False)
+
+
 def test_data_that_does_not_fit_the_config_fails_before_training(toy, tmp_path):
     with pytest.raises(DataConfigError, match="--features"):
         train(toy, tmp_path / "run", make_config("tiny"), recipe(), progress=False)

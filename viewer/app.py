@@ -229,7 +229,8 @@ class InteractivePage:
                 line += (f"; selected <b>region {s.selected}</b> "
                          f"p={s.result.probs[s.selected]:.4f}")
         if self.last_ms is not None:
-            line += f"<br><i>scored and drawn in {self.last_ms:.0f} ms</i>"
+            line += (f'<br><i>"<span class="tdu-scored">{esc(s.instruction)}</span>" scored and '
+                     f'drawn in {self.last_ms:.0f} ms</i>')
         self.status.content = text_html(line)
 
 

@@ -49,8 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bfloat16 scores the paper-size model 2-3x faster on CPUs with bf16 "
                    "units; probabilities move by about 1e-3 (docs/benchmarks.md)")
     p.add_argument("--threads", type=int, default=1,
-                   help="torch threads for scoring (default 1: on a busy CPU two threads made "
-                   "each update 20x slower, see docs/benchmarks.md)")
+                   help="torch threads per scoring worker; the viewer runs one worker per free "
+                   "core (default 1: on a busy CPU two threads made each update 20x slower, "
+                   "see docs/benchmarks.md)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default "
                    "127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8080)
@@ -64,6 +65,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     import torch
 
+    from core_model.allocator import return_freed_memory
+
+    return_freed_memory()   # a viewer runs for hours: large temporaries must not pile up
     torch.set_num_threads(max(1, args.threads))
     from core_model import Scorer
     from core_model.checkpoint import CheckpointError
