@@ -13,6 +13,7 @@ from typing import Any
 import torch
 
 from .architectures import build_model
+from .backbone import VisionBackbone, describe, same_backbone
 from .config import ModelConfig
 from .model import TargetDependentUniter
 from .tokenizer import InstructionTokenizer, TokenizerError
@@ -46,7 +47,8 @@ def save_checkpoint(folder: str | Path, model: TargetDependentUniter,
         "tokenizer": {"name": tokenizer.name, "vocab_size": tokenizer.vocab_size,
                       "fingerprint": tokenizer.fingerprint(), "folder": TOKENIZER_DIR},
         "region_features": {"kind": cfg.region_features, "dim": cfg.feature_dim,
-                            "crop_size": cfg.crop_size if cfg.region_features == "cnn" else None},
+                            "crop_size": cfg.crop_size if cfg.region_features == "cnn" else None,
+                            "backbone": cfg.backbone},
         "extra": extra or {},
     }
     (folder / CONFIG).write_text(json.dumps(meta, indent=2))
@@ -78,9 +80,11 @@ def read_meta(folder: str | Path) -> dict[str, Any]:
     return meta
 
 
-def load_checkpoint(folder: str | Path, tokenizer: InstructionTokenizer | None = None
+def load_checkpoint(folder: str | Path, tokenizer: InstructionTokenizer | None = None,
+                    backbone: VisionBackbone | None = None
                     ) -> tuple[TargetDependentUniter, InstructionTokenizer, dict[str, Any]]:
-    """(model in eval mode, its tokenizer, the config.json contents)."""
+    """(model in eval mode, its tokenizer, the config.json contents). A model that reads a
+    vision backbone needs that backbone (`--backbone DIR`), and only that one."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file
     folder = Path(folder)
@@ -116,6 +120,9 @@ def load_checkpoint(folder: str | Path, tokenizer: InstructionTokenizer | None =
         raise CheckpointError(f"{weights} cannot be read ({exc}); the file may be truncated or "
                               f"not a safetensors file") from exc
     model = build_model(config)
+    check_backbone(folder, config, backbone)
+    if backbone is not None:
+        model.region_encoder.attach(backbone)
     expected = model.state_dict()
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
@@ -130,6 +137,21 @@ def load_checkpoint(folder: str | Path, tokenizer: InstructionTokenizer | None =
                                   f"{list(tensor.shape)} in the model its config describes")
     model.load_state_dict({k: v.to(expected[k].dtype) for k, v in state.items()})
     return model.eval(), tokenizer, meta
+
+
+def check_backbone(folder: Path, config: ModelConfig, backbone: VisionBackbone | None) -> None:
+    recorded = config.backbone
+    if recorded is None and backbone is not None:
+        raise CheckpointError(f"checkpoint {folder} reads region features of its own "
+                              f"({config.region_features}), not of a vision backbone: drop "
+                              f"--backbone {backbone.folder}")
+    if recorded is not None and backbone is None:
+        raise CheckpointError(f"checkpoint {folder} was trained on the vision backbone "
+                              f"{describe(recorded)}: pass --backbone DIR with that model")
+    if recorded is not None and not same_backbone(recorded, backbone):
+        raise CheckpointError(f"checkpoint {folder} was trained on the vision backbone "
+                              f"{describe(recorded)}; --backbone {backbone.folder} is "
+                              f"{describe(backbone.identity)}")
 
 
 def drop_records_after(log: Path, step: int) -> None:

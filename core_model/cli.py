@@ -12,6 +12,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "info": ("core_model.cli_info", "versions, the tokenizer in use, where checkpoints are found"),
     "synth": ("core_model.cli_synth", "write a synthetic PFN-PIC-like or WRS-like benchmark"),
     "data": ("core_model.cli_data", "check a dataset folder: counts per split, every problem"),
+    "features": ("core_model.cli_features", "a vision backbone's region features of a data "
+                 "folder, one .npz per image (for --features)"),
     "train": ("core_model.cli_train", "fine-tune with the paper's recipe (Table I)"),
     "eval": ("core_model.cli_eval", "accuracy, confusion matrix, accuracy by instruction kind"),
     "compare": ("core_model.cli_compare", "two models on the same samples: paired McNemar test"),

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .backbone import BACKBONE_HELP, open_backbone
 from .checkpoint import load_checkpoint
 from .dataset import split_for_checkpoint
 from .evaluate import (
@@ -31,6 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data-seed", type=int, default=None,
                    help="seed of the simulated detector (default: the checkpoint's training one)")
     p.add_argument("--features", default=None, help="folder of per-image .npz region features")
+    p.add_argument("--backbone", default=None, metavar="DIR", help=BACKBONE_HELP)
     p.add_argument("--predictions", default=None,
                    help="where to write the per-sample JSON lines (default: "
                         "CHECKPOINT/predictions-SPLIT.jsonl; for the shipped demo model, "
@@ -39,10 +41,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    model, tokenizer, meta = load_checkpoint(args.checkpoint)
+    backbone = open_backbone(args.backbone)
+    model, tokenizer, meta = load_checkpoint(args.checkpoint, backbone=backbone)
     dataset = split_for_checkpoint(args.data, args.split, model.config, tokenizer, meta,
                                    size=None if args.size == "all" else args.size,
-                                   data_seed=args.data_seed, features=args.features)
+                                   data_seed=args.data_seed, features=args.features,
+                                   backbone=backbone)
     probs = predict(model, dataset)
     labels = np.array([s.label for s in dataset.samples])
     metrics = confusion(labels, probs > 0.5)

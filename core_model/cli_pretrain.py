@@ -7,6 +7,7 @@ import json
 import shlex
 import sys
 
+from .backbone import BACKBONE_HELP
 from .cli_train import parse_overrides
 from .config import make_config
 from .pretrain import TASKS, PretrainConfig, pretrain
@@ -40,6 +41,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "under a transformer with another number of layers)")
     p.add_argument("--freeze-region-encoder", action="store_true",
                    help="keep the region CNN fixed (e.g. a detector from an earlier run)")
+    p.add_argument("--backbone", default=None, metavar="DIR",
+                   help=BACKBONE_HELP + " (frozen in pretraining)")
     p.add_argument("--augment", action="store_true",
                    help="rac: flip, shift, scale and brighten each crop at random, so the "
                         "region CNN generalises beyond the training crops")
@@ -72,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
                          save_every=args.save_every, init=args.init,
                          region_encoder_init=args.region_encoder,
                          freeze_region_encoder=args.freeze_region_encoder,
-                         augment=args.augment)
+                         augment=args.augment, backbone=args.backbone)
     summary = pretrain(args.data, args.out, model_config, cfg, resume=args.resume,
                        progress=not args.no_progress, stop_at=args.stop_at,
                        command="tdu " + shlex.join(sys.argv[1:]))

@@ -9,8 +9,10 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from .backbone import BACKBONE_HELP
 from .config import make_config
 from .train import TrainConfig, parse_sizes, seeds_summary, train
+from .uniter_init import parse_layers
 
 
 def parse_overrides(items: list[str]) -> dict:
@@ -72,7 +74,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="learning-rate multiplier for the geometry bias (--set geometry_bias=true),"
                         " which starts at zero when grown on an --init without it")
     p.add_argument("--features", default=None, help="folder of per-image .npz region features")
+    p.add_argument("--backbone", default=None, metavar="DIR", help=BACKBONE_HELP)
+    p.add_argument("--backbone-trainable", action="store_true",
+                   help="train the backbone's last stage too (each step reads the images)")
     p.add_argument("--init", default=None, help="pretraining run or checkpoint to start from")
+    p.add_argument("--init-uniter", default=None, metavar="FILE",
+                   help="a UNITER state dict (ChenRocks/UNITER layout): the embeddings and "
+                        "layers start from it; every key is reported in OUT/uniter_init.txt")
+    p.add_argument("--layers", default=None, metavar="0,1",
+                   help="with --init-uniter: which of its layers fill ours (default: the first)")
     p.add_argument("--region-encoder", default=None, metavar="RUN",
                    help="take the region CNN from this run or checkpoint (e.g. a detector "
                         "trained with `tdu pretrain --mix rac:1` on this domain)")
@@ -102,7 +112,11 @@ def run(args: argparse.Namespace) -> int:
                       hard_negatives=args.hard_negatives, place_swaps=args.place_swaps,
                       place_aux=args.place_aux,
                       geometry_lr_scale=args.geometry_lr_scale, features_dir=args.features,
-                      init=args.init, region_encoder_init=args.region_encoder)
+                      init=args.init, region_encoder_init=args.region_encoder,
+                      backbone=args.backbone, backbone_trainable=args.backbone_trainable,
+                      init_uniter=args.init_uniter, uniter_layers=parse_layers(args.layers))
+    if args.layers and not args.init_uniter:
+        raise ValueError("--layers chooses UNITER layers: it goes with --init-uniter FILE")
     if args.seeds == 1:
         summary = train(args.data, args.out, model_config, cfg, resume=args.resume,
                         progress=not args.no_progress, stop_at=args.stop_at,

@@ -27,8 +27,12 @@ class ModelConfig:
     attention_dropout: float = 0.1
     layer_norm_eps: float = 1e-12
     # regions
-    region_features: str = "precomputed"  # "precomputed" (e.g. Faster R-CNN .npz) or "cnn"
-    feature_dim: int = 2048               # precomputed: its width; cnn: the encoder's output
+    region_features: str = "precomputed"  # "precomputed" (e.g. Faster R-CNN .npz), "cnn" or
+    #                                       "backbone" (a local vision model, backbone.py)
+    feature_dim: int = 2048               # precomputed: its width; cnn, backbone: the encoder's
+    #                                       output
+    backbone: dict[str, Any] | None = None  # backbone: which vision model (its identity)
+    backbone_trainable: bool = False      # backbone: its last stage trains and is saved
     crop_size: int = 32                   # cnn: each region is resized to crop_size x crop_size
     cnn_channels: list[int] = field(default_factory=lambda: [32, 64, 128, 128])
     share_target_embedder: bool = True    # the target uses the context embedder's weights
@@ -47,9 +51,14 @@ class ModelConfig:
         if self.hidden_size % self.num_heads:
             raise ValueError(f"hidden_size {self.hidden_size} is not divisible by "
                              f"num_heads {self.num_heads}")
-        if self.region_features not in ("precomputed", "cnn"):
-            raise ValueError(f"region_features must be 'precomputed' or 'cnn', "
+        if self.region_features not in ("precomputed", "cnn", "backbone"):
+            raise ValueError(f"region_features must be 'precomputed', 'cnn' or 'backbone', "
                              f"not {self.region_features!r}")
+        if (self.region_features == "backbone") != (self.backbone is not None):
+            raise ValueError("region_features='backbone' goes with a vision model: pass "
+                             "--backbone DIR (and only then)")
+        if self.backbone_trainable and self.region_features != "backbone":
+            raise ValueError("backbone_trainable needs a vision model: pass --backbone DIR")
         if self.architecture not in ("td-uniter", "late-fusion", "mtcm"):
             raise ValueError(f"architecture must be td-uniter, late-fusion or mtcm, not "
                              f"{self.architecture!r}")

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from .backbone import VisionBackbone
 from .batching import pad_ids, pad_index
 from .boxes import location_features
 from .config import ModelConfig
@@ -44,7 +45,9 @@ class ImageRegions:
     boxes: np.ndarray     # [K, 4] xyxy pixels, the detector's regions
     conf: np.ndarray      # [K]
     loc: np.ndarray       # [K, 7]
-    inputs: np.ndarray    # [K, 3, S, S] uint8 crops, or [K, D] float32 features
+    inputs: np.ndarray    # [K, 3, S, S] uint8 crops, [K, D] float32 features, or [K, 5] for a
+    #                       training backbone: 0, then the box as fractions of the image
+    pixels: np.ndarray | None = None  # a training backbone: the image as it reads it
 
 
 def dataset_domain(root: str | Path) -> str:
@@ -101,12 +104,26 @@ def encode_all(texts: list[str], tokenizer: InstructionTokenizer, max_len: int,
 
 
 def image_regions(record: ImageRecord, boxes: np.ndarray, conf: np.ndarray,
-                  features: np.ndarray | None, config: ModelConfig) -> ImageRegions:
-    """What the model reads of an image's regions: crops for the CNN, else the features."""
-    inputs = (features if features is not None else
-              crop_regions(load_image(record.image_path), boxes, config.crop_size))
-    return ImageRegions(boxes=boxes, conf=conf, inputs=inputs,
-                        loc=location_features(boxes, record.width, record.height))
+                  features: np.ndarray | None, config: ModelConfig,
+                  backbone: VisionBackbone | None = None,
+                  backbone_pixels: bool = False) -> ImageRegions:
+    """What the model reads of an image's regions: crops for the CNN, the vision backbone's
+    pooled features (computed here, once: the cache a frozen backbone trains on), or the given
+    features. `backbone_pixels`: the image and the boxes instead, for a backbone that trains."""
+    loc = location_features(boxes, record.width, record.height)
+    if config.region_features != "backbone":
+        inputs = (features if features is not None else
+                  crop_regions(load_image(record.image_path), boxes, config.crop_size))
+        return ImageRegions(boxes=boxes, conf=conf, inputs=inputs, loc=loc)
+    image = load_image(record.image_path)
+    if not backbone_pixels:
+        return ImageRegions(boxes=boxes, conf=conf, loc=loc,
+                            inputs=backbone.region_features(image, boxes))
+    fractions = np.asarray(boxes, np.float32) / np.array([record.width, record.height] * 2,
+                                                         np.float32)
+    return ImageRegions(boxes=boxes, conf=conf, loc=loc,
+                        inputs=np.pad(fractions, ((0, 0), (1, 0))),
+                        pixels=backbone.pixels(image).numpy())
 
 
 def context_slots(count: int, fraction: float, seed: int, image: str) -> np.ndarray:
@@ -141,8 +158,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
                  tokenizer: InstructionTokenizer, *, size: int | str | None = "paper",
                  seed: int = 0, features_dir: str | Path | None = None, progress: bool = True,
                  context_fraction: float = 1.0, hard_negatives: float = 0.0,
-                 place_swaps: float = 0.0,
-                 max_problems_shown: int = 10):
+                 place_swaps: float = 0.0, backbone: VisionBackbone | None = None,
+                 backbone_pixels: bool = False, max_problems_shown: int = 10):
         self.root, self.split, self.config, self.seed = Path(root), split, config, seed
         if not 0 < context_fraction <= 1:
             raise ValueError(f"context_fraction must be in (0, 1]; got {context_fraction}")
@@ -158,6 +175,10 @@ class MLUFIDataset(torch.utils.data.Dataset):
                 f"the model reads precomputed {config.feature_dim}-d region features; pass the "
                 f"folder of per-image .npz files (--features DIR), or use a config with "
                 f"region_features='cnn' (e.g. --config demo)")
+        if config.region_features == "backbone" and (backbone is None or self.features_dir):
+            raise DataConfigError(
+                "the model reads a vision backbone's region features: pass --backbone DIR "
+                "(and no --features folder; `tdu features` writes one for a 'precomputed' model)")
         loaded: Split = load_split(self.root, split)
         self.problems = loaded.problems
         for p in loaded.problems[:max_problems_shown]:
@@ -181,7 +202,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
                                   f"({len(self.records)} images, {len(loaded.problems)} problems)")
 
         used = sorted({s.image_file for s in self.samples})
-        self.regions = {name: image_regions(self.records[name], *detections[name], config)
+        self.regions = {name: image_regions(self.records[name], *detections[name], config,
+                                            backbone, backbone_pixels)
                         for name in tqdm(used, desc=f"regions {split}", disable=not progress,
                                          leave=False)}
         self.context_slots = {name: context_slots(len(r.boxes), context_fraction, seed, name)
@@ -245,13 +267,18 @@ class MLUFIDataset(torch.utils.data.Dataset):
     def collate(self, indices: list[int]) -> Batch:
         """Regions of each image in the batch appear once; sequences index into them."""
         offsets: dict[str, int] = {}
-        inputs, locs = [], []
+        inputs, locs, images = [], [], []
         for i in indices:
             name = self.samples[i].image_file
             if name not in offsets:
                 offsets[name] = sum(len(x) for x in locs)
-                inputs.append(self.regions[name].inputs)
-                locs.append(self.regions[name].loc)
+                regions = self.regions[name]
+                inputs.append(regions.inputs)
+                locs.append(regions.loc)
+                if regions.pixels is not None:  # [K, 5] rows: point them at this image
+                    inputs[-1] = np.concatenate([np.full((len(regions.inputs), 1), len(images),
+                                                         np.float32), regions.inputs[:, 1:]], 1)
+                    images.append(torch.from_numpy(regions.pixels))
         targets, contexts = [], []
         for i in indices:
             s = self.samples[i]
@@ -266,7 +293,7 @@ class MLUFIDataset(torch.utils.data.Dataset):
                      target_index=torch.tensor(targets), context_index=context_index,
                      context_mask=context_mask,
                      labels=torch.tensor([self.samples[i].label for i in indices]),
-                     regions_encoded=self.regions_encoded)
+                     regions_encoded=self.regions_encoded, images=tuple(images) or None)
 
     def eval_batches(self, batch_size: int) -> Iterator[list[int]]:
         """In dataset order, which keeps an image's samples together."""
@@ -296,12 +323,13 @@ def split_for_checkpoint(data: str | Path, split: str, config: ModelConfig,
                          tokenizer: InstructionTokenizer, meta: dict, *,
                          size: int | str | None = "paper", data_seed: int | None = None,
                          features: str | Path | None = None,
-                         progress: bool = True) -> MLUFIDataset:
+                         progress: bool = True,
+                         backbone: VisionBackbone | None = None) -> MLUFIDataset:
     """The split as the checkpoint was trained on it: its data seed, features folder and
-    context fraction, unless given."""
+    context fraction, unless given; a backbone model's regions pooled once per image."""
     train_cfg = meta.get("extra", {}).get("train_config", {})
     seed = data_seed if data_seed is not None else train_cfg.get("data_seed", 0)
     return MLUFIDataset(data, split, config, tokenizer, size=size, seed=seed,
                         features_dir=features or train_cfg.get("features_dir"),
                         context_fraction=train_cfg.get("context_fraction", 1.0),
-                        progress=progress)
+                        progress=progress, backbone=backbone)

@@ -35,6 +35,8 @@ class Batch:
     context_mask: torch.Tensor   # [B, N] bool
     labels: torch.Tensor | None = None  # [B] long, 1 = the candidate is the target
     regions_encoded: bool = False  # `regions` already holds the (frozen) region encoder's output
+    images: tuple[torch.Tensor, ...] | None = None  # a training vision backbone's inputs, one
+    #                                                 [3, h, w] per image; regions then [R, 5]
 
     def to(self, device: torch.device | str) -> Batch:
         return Batch(**{f.name: getattr(self, f.name).to(device)
@@ -223,7 +225,10 @@ class TransformerLayer(nn.Module):
 
 def region_features(encoder: nn.Module, batch: Batch) -> torch.Tensor:
     """[R, D]: the encoder's output, or the batch's own when the dataset cached it."""
-    return batch.regions if batch.regions_encoded else encoder(batch.regions)
+    if batch.regions_encoded:
+        return batch.regions
+    return encoder(batch.regions) if batch.images is None else encoder(batch.regions,
+                                                                        batch.images)
 
 
 class TargetDependentUniter(nn.Module):

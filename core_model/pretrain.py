@@ -23,6 +23,7 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm import tqdm
 
+from .backbone import VisionBackbone, open_backbone, with_backbone
 from .batching import pad_ids, pad_index
 from .boxes import iou_matrix
 from .checkpoint import CheckpointError, drop_records_after, load_checkpoint, save_checkpoint
@@ -66,6 +67,8 @@ class PretrainConfig:
     #                                         under a transformer of another size)
     freeze_region_encoder: bool = False   # pretrain the transformer on fixed region features
     augment: bool = False                 # rac: random flip, shift, scale and brightness per crop
+    backbone: str | None = None           # a local vision model's folder (frozen): its pooled
+    #                                       features are the regions'
 
 
 @dataclass
@@ -82,7 +85,7 @@ class PretrainCorpus:
 
     def __init__(self, roots: list[str | Path], config: ModelConfig,
                  tokenizer: InstructionTokenizer, *, seed: int = 0, progress: bool = True,
-                 split: str = "train"):
+                 split: str = "train", backbone: VisionBackbone | None = None):
         from .synth.catalog import COLOURS, KINDS
         self.kinds = ("background",) + tuple(KINDS)
         self.colours = ("none",) + tuple(COLOURS)
@@ -98,7 +101,7 @@ class PretrainCorpus:
                                leave=False):
                 key = f"{r}/{record.image_file}"
                 boxes, conf, features = detect_regions(record, seed)
-                regions = image_regions(record, boxes, conf, features, config)
+                regions = image_regions(record, boxes, conf, features, config, backbone)
                 self.images[key] = regions
                 self.soft_labels[key] = soft_labels(record, boxes, self.kinds,
                                                     lambda o: o.extra.get("kind"))
@@ -160,7 +163,8 @@ class PretrainHeads(nn.Module):
         self.mlm = transform(word_dim)
         self.mlm_bias = nn.Parameter(torch.zeros(cfg.vocab_size))
         tied = cfg.region_features == "precomputed"
-        self.mrfr = transform(h if tied else 3 * THUMBNAIL ** 2)
+        self.mrfr = transform(h if tied else cfg.backbone["dim"] if cfg.backbone
+                              else 3 * THUMBNAIL ** 2)
         self.mrfr_bias = nn.Parameter(torch.zeros(cfg.feature_dim)) if tied else None
         self.mrc = transform(num_kinds)
         self.region_mask = nn.Parameter(torch.zeros(cfg.feature_dim))
@@ -390,11 +394,17 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
         raise FileExistsError(f"{out} already holds a pretraining run; pass --resume")
     tokenizer = InstructionTokenizer(max_len=model_config.max_text_len)
     torch.manual_seed(cfg.seed)
-    corpus = PretrainCorpus(roots, model_config, tokenizer, seed=cfg.data_seed, progress=progress)
+    vision = open_backbone(cfg.backbone)
+    if vision is not None:
+        model_config = with_backbone(model_config, vision)
+    corpus = PretrainCorpus(roots, model_config, tokenizer, seed=cfg.data_seed, progress=progress,
+                            backbone=vision)
     if cfg.freeze_region_encoder and cfg.mix.get("rac", 0) > 0:
         raise ValueError("region attribute classification (rac) trains the region encoder; "
                          "drop it from --mix or do not freeze the encoder")
     backbone = TargetDependentUniter(model_config)
+    if vision is not None:
+        backbone.region_encoder.attach(vision)
     start_weights(backbone, cfg.init, cfg.region_encoder_init, tokenizer)
     backbone.region_encoder.requires_grad_(not cfg.freeze_region_encoder)
     model = Pretrainer(backbone, len(corpus.kinds), len(corpus.colours))

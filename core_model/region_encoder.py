@@ -65,4 +65,7 @@ class PrecomputedFeatures(nn.Module):
 def build_region_encoder(config: ModelConfig) -> nn.Module:
     if config.region_features == "cnn":
         return CropCNN(config.cnn_channels, config.feature_dim)
+    if config.region_features == "backbone":
+        from .backbone import BackboneRegions
+        return BackboneRegions(config)
     return PrecomputedFeatures(config.feature_dim)

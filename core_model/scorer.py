@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from .attention import Layout
+from .backbone import VisionBackbone, attached_backbone
 from .batching import scene_batch
 from .model import TargetDependentUniter
 from .scene import Scene, SceneError, crop_regions
@@ -20,7 +21,7 @@ class PreparedScene:
     """A scene's region inputs as tensors, made once and reused while the instruction changes."""
 
     scene: Scene
-    regions: torch.Tensor     # [N, 3, S, S] uint8 crops or [N, D] features
+    regions: torch.Tensor     # [N, 3, S, S] uint8 crops or [N, D] (backbone) features
     region_loc: torch.Tensor  # [N, 7]
 
 
@@ -56,12 +57,16 @@ class Scorer:
         self.dtype = dtype
         self.max_batch = max_batch
         self.meta = meta or {}
+        self.backbone = attached_backbone(model)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, dtype: torch.dtype = torch.float32,
-                        **kwargs) -> Scorer:
+                        backbone: str | Path | VisionBackbone | None = None, **kwargs) -> Scorer:
+        """`backbone`: the vision model (or its folder) a backbone checkpoint was trained on."""
         from .checkpoint import load_checkpoint
-        model, tokenizer, meta = load_checkpoint(path)
+        if backbone is not None and not isinstance(backbone, VisionBackbone):
+            backbone = VisionBackbone(backbone)
+        model, tokenizer, meta = load_checkpoint(path, backbone=backbone)
         scorer = cls(model, tokenizer, dtype=dtype, meta=meta, **kwargs)
         scorer.checkpoint = Path(path)
         return scorer
@@ -79,6 +84,8 @@ class Scorer:
                                  "scene needs its image")
             regions = torch.from_numpy(crop_regions(scene.image, scene.boxes,
                                                     self.config.crop_size))
+        elif self.backbone is not None:
+            regions = torch.from_numpy(self.backbone_features(scene)).to(self.dtype)
         else:
             if scene.features is None:
                 raise SceneError(f"this model reads precomputed region features "
@@ -89,6 +96,16 @@ class Scorer:
             regions = torch.from_numpy(scene.features).to(self.dtype)
         loc = torch.from_numpy(scene.locations()).to(self.dtype)
         return PreparedScene(scene=scene, regions=regions, region_loc=loc)
+
+    def backbone_features(self, scene: Scene) -> np.ndarray:
+        """[N, C]: the scene's own when it brings the backbone's pooled features (a dataset
+        computed them once per image), else pooled from its image."""
+        if scene.features is not None and scene.features.shape[1] == self.backbone.dim:
+            return scene.features
+        if scene.image is None:
+            raise SceneError(f"this model reads region features of the vision backbone "
+                             f"{self.backbone.identity['name']}: the scene needs its image")
+        return self.backbone.region_features(scene.image, scene.boxes)
 
     @torch.inference_mode()
     def score(self, scene: Scene | PreparedScene, instruction: str | Encoding,

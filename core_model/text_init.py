@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import functools
 import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -103,24 +105,84 @@ def apply_text_init(model: torch.nn.Module, tokenizer: InstructionTokenizer) -> 
     return copied
 
 
+@dataclass(frozen=True)
+class Copy:
+    """One tensor of ours (a state-dict key) from tensors of a source model, concatenated on
+    dim 0 (BERT's query, key and value into our fused qkv). `rows`: only the first rows of both
+    (a longer position table; the token types the source has)."""
+
+    target: str
+    sources: tuple[str, ...]
+    rows: int | None = None
+
+
+@dataclass
+class CopyReport:
+    """Every source key used (with the target it went to), not fitting (missing or of another
+    shape, both shapes named) or not read at all."""
+
+    used: list[str] = field(default_factory=list)
+    unfit: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+
+    def text(self) -> str:
+        return "".join(f"{title} ({len(lines)}):\n" + "".join(f"  {line}\n" for line in lines)
+                       for title, lines in (("used", self.used), ("not fitting", self.unfit),
+                                            ("skipped", self.skipped)))
+
+
+def bert_copies(model: torch.nn.Module, prefix: str, layers: Sequence[int],
+                token_types: int = 1) -> list[Copy]:
+    """BERT's positions, first token types and embedding LayerNorm, and its layers `layers`
+    onto ours 0, 1, ... (keys under `prefix`: "" for a BERT, "uniter." for UNITER)."""
+    e = prefix + "embeddings."
+    copies = [Copy("text_embedder.position.weight", (e + "position_embeddings.weight",),
+                   model.text_embedder.position.num_embeddings),
+              Copy("token_type.weight", (e + "token_type_embeddings.weight",), token_types)]
+    names = {"attention.out": "attention.output.dense",
+             "attention_norm": "attention.output.LayerNorm", "ffn_in": "intermediate.dense",
+             "ffn_out": "output.dense", "ffn_norm": "output.LayerNorm"}
+    for kind in ("weight", "bias"):
+        copies.append(Copy(f"text_embedder.norm.{kind}", (f"{e}LayerNorm.{kind}",)))
+        for ours, theirs in enumerate(layers):
+            p, t = f"{prefix}encoder.layer.{theirs}.", f"layers.{ours}."
+            copies.append(Copy(f"{t}attention.qkv.{kind}", tuple(
+                f"{p}attention.self.{n}.{kind}" for n in ("query", "key", "value"))))
+            copies += [Copy(f"{t}{mine}.{kind}", (f"{p}{name}.{kind}",))
+                       for mine, name in names.items()]
+    return copies
+
+
+def apply_copies(model: torch.nn.Module, source: dict[str, torch.Tensor],
+                 copies: list[Copy]) -> CopyReport:
+    """Copy what fits; report every copy and every source key."""
+    own = model.state_dict()   # shares storage with the parameters
+    report, read = CopyReport(), set()
+    with torch.no_grad():
+        for c in copies:
+            target = own[c.target] if c.rows is None else own[c.target][:c.rows]
+            missing = [k for k in c.sources if k not in source]
+            if missing:
+                report.unfit.append(f"{c.target} {list(target.shape)}: {missing[0]} is not in "
+                                    f"the file")
+                continue
+            read.update(c.sources)
+            value = torch.cat([source[k] for k in c.sources])
+            value = value if c.rows is None else value[:c.rows]
+            what = "+".join(c.sources) + (f"[:{c.rows}]" if c.rows is not None else "")
+            if value.shape != target.shape:
+                report.unfit.append(f"{what} {list(value.shape)} does not fit {c.target} "
+                                    f"{list(target.shape)}")
+                continue
+            target.copy_(value)
+            report.used.append(f"{what} {list(value.shape)} -> {c.target}")
+    report.skipped = [f"{k} {list(v.shape)}" for k, v in source.items() if k not in read]
+    return report
+
+
 def copy_bert(model: torch.nn.Module, w: dict[str, torch.Tensor]) -> None:
     """BERT's embeddings (positions, text token type, LayerNorm) and first layers into ours."""
-    text = model.text_embedder
-    positions = w["embeddings.position_embeddings.weight"]
-    text.position.weight.copy_(positions[:text.position.num_embeddings])
-    model.token_type.weight[0].copy_(w["embeddings.token_type_embeddings.weight"][0])
-    text.norm.weight.copy_(w["embeddings.LayerNorm.weight"])
-    text.norm.bias.copy_(w["embeddings.LayerNorm.bias"])
-    for i, layer in enumerate(model.layers):
-        p = f"encoder.layer.{i}."
-        q, k, v = (p + f"attention.self.{n}." for n in ("query", "key", "value"))
-        layer.attention.qkv.weight.copy_(torch.cat([w[q + "weight"], w[k + "weight"],
-                                                    w[v + "weight"]]))
-        layer.attention.qkv.bias.copy_(torch.cat([w[q + "bias"], w[k + "bias"], w[v + "bias"]]))
-        pairs = {layer.attention.out: "attention.output.dense",
-                 layer.attention_norm: "attention.output.LayerNorm",
-                 layer.ffn_in: "intermediate.dense", layer.ffn_out: "output.dense",
-                 layer.ffn_norm: "output.LayerNorm"}
-        for module, name in pairs.items():
-            module.weight.copy_(w[p + name + ".weight"])
-            module.bias.copy_(w[p + name + ".bias"])
+    report = apply_copies(model, w, bert_copies(model, "", range(len(model.layers))))
+    if report.unfit:
+        raise TextInitError(f"text_init {model.config.text_init!r} does not fit: "
+                            f"{report.unfit[0]}")

@@ -23,6 +23,7 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from .architectures import build_model
+from .backbone import VisionBackbone, attached_backbone, open_backbone, with_backbone
 from .checkpoint import CheckpointError, drop_records_after, load_checkpoint, save_checkpoint
 from .config import ModelConfig
 from .dataset import DataConfigError, MLUFIDataset, training_order
@@ -30,6 +31,7 @@ from .evaluate import confusion, predict
 from .model import TargetDependentUniter
 from .text_init import apply_text_init
 from .tokenizer import InstructionTokenizer
+from .uniter_init import apply_uniter_init
 
 STATE_FILE = "trainer_state.pt"
 
@@ -66,6 +68,10 @@ class TrainConfig:
     init: str | None = None       # a pretraining run or checkpoint to start from
     region_encoder_init: str | None = None  # a run or checkpoint whose region CNN replaces
     #                                         the one from init (a detector trained on this domain)
+    backbone: str | None = None   # a local vision model's folder: region features from it
+    backbone_trainable: bool = False  # its last stage trains (each step reads the images)
+    init_uniter: str | None = None  # a UNITER state dict: embeddings and layers start from it
+    uniter_layers: list[int] | None = None  # which of its layers (default: the first ones)
 
 
 def learning_rate(step: int, cfg: TrainConfig) -> float:
@@ -165,12 +171,31 @@ def distributed() -> tuple[int, int]:
     return (dist.get_rank(), world) if world > 1 else (0, 1)
 
 
-def initial_model(model_config: ModelConfig, cfg: TrainConfig,
-                  tokenizer: InstructionTokenizer) -> TargetDependentUniter:
+def initial_model(model_config: ModelConfig, cfg: TrainConfig, tokenizer: InstructionTokenizer,
+                  backbone: VisionBackbone | None = None) -> TargetDependentUniter:
     torch.manual_seed(cfg.seed)
     model = build_model(model_config)
+    if backbone is not None:
+        model.region_encoder.attach(backbone)
     start_weights(model, cfg.init, cfg.region_encoder_init, tokenizer)
     return model
+
+
+def uniter_start(model: TargetDependentUniter, cfg: TrainConfig, out: Path | None) -> None:
+    """--init-uniter: copy what fits; with `out` (rank 0), write the report of every key to
+    OUT/uniter_init.txt and say on stderr what did not fit."""
+    if cfg.init:
+        raise ValueError("--init and --init-uniter both say where the model starts: pick one")
+    report = apply_uniter_init(model, cfg.init_uniter, cfg.uniter_layers)
+    if out is None:
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "uniter_init.txt").write_text(report.text())
+    print(f"--init-uniter {cfg.init_uniter}: {len(report.used)} tensors copied, "
+          f"{len(report.unfit)} not fitting, {len(report.skipped)} keys skipped (every key in "
+          f"{out / 'uniter_init.txt'})", file=sys.stderr)
+    for line in report.unfit:
+        print(f"  not fitting: {line}", file=sys.stderr)
 
 
 def start_weights(model: TargetDependentUniter, init: str | None,
@@ -195,8 +220,9 @@ def region_encoder_from(model: TargetDependentUniter, path: str | Path) -> None:
     """Take only the region CNN of another run, the way the paper swaps in a Faster R-CNN
     fine-tuned on each dataset under a transformer pretrained on generic features."""
     folder = checkpoint_folder(path)
-    source, _, _ = load_checkpoint(folder)
-    keys = ("region_features", "cnn_channels", "feature_dim", "crop_size")
+    source, _, _ = load_checkpoint(folder, backbone=attached_backbone(model))
+    keys = ("region_features", "cnn_channels", "feature_dim", "crop_size", "backbone",
+            "backbone_trainable")
     differ = [k for k in keys if source.config.to_dict().get(k) != model.config.to_dict().get(k)]
     if differ:
         raise CheckpointError(f"the region encoder in {folder} does not fit the model being "
@@ -215,7 +241,7 @@ def init_from(model: TargetDependentUniter, path: str | Path,
     the model may add a geometry bias the source lacks: it starts at zero, so the grown model
     starts out computing the source's function."""
     folder = checkpoint_folder(path)
-    source, source_tokenizer, _ = load_checkpoint(folder)
+    source, source_tokenizer, _ = load_checkpoint(folder, backbone=attached_backbone(model))
     here, there = model.config.to_dict(), source.config.to_dict()
     grown = [k for k in GROWABLE if here[k] and not there[k]]
     differ = {k: (v, here[k]) for k, v in there.items()
@@ -246,18 +272,25 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
         raise ValueError(f"batch size {cfg.batch_size} does not split over {world} processes")
 
     tokenizer = InstructionTokenizer(max_len=model_config.max_text_len)
+    backbone = open_backbone(cfg.backbone)
+    if backbone is not None:
+        model_config = with_backbone(model_config, backbone, cfg.backbone_trainable)
+    elif cfg.backbone_trainable:
+        raise ValueError("--backbone-trainable trains the last stage of --backbone DIR: pass it")
     state = None
     if resume:
         if not (latest / STATE_FILE).is_file():
             raise CheckpointError(f"nothing to resume: {latest / STATE_FILE} does not exist")
-        model, tokenizer, meta = load_checkpoint(latest)
+        model, tokenizer, meta = load_checkpoint(latest, backbone=backbone)
         if meta["model"] != model_config.to_dict():
             raise CheckpointError(f"{latest} was trained with another model config; resume "
                                   f"with the same --config")
         state = torch.load(latest / STATE_FILE, weights_only=False)
         cfg = TrainConfig(**{**state["train_config"], "steps": cfg.steps})
     else:
-        model = initial_model(model_config, cfg, tokenizer)
+        model = initial_model(model_config, cfg, tokenizer, backbone)
+        if cfg.init_uniter:
+            uniter_start(model, cfg, out if rank == 0 else None)
     set_region_encoder_frozen(model, cfg.freeze_region_encoder)
 
     datasets = {split: MLUFIDataset(data, split, model_config, tokenizer,
@@ -265,7 +298,9 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
                                     features_dir=cfg.features_dir, progress=progress and rank == 0,
                                     context_fraction=cfg.context_fraction,
                                     hard_negatives=cfg.hard_negatives if split == "train" else 0,
-                                    place_swaps=cfg.place_swaps if split == "train" else 0)
+                                    place_swaps=cfg.place_swaps if split == "train" else 0,
+                                    backbone=backbone, backbone_pixels=cfg.backbone_trainable
+                                    and not cfg.freeze_region_encoder)
                 for split in ("train", "validation", "test")}
     if cfg.freeze_region_encoder and model_config.region_features == "cnn":
         for dataset in datasets.values():

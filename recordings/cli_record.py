@@ -20,6 +20,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data-seed", type=int, default=None,
                    help="seed of the simulated detector (default: the checkpoint's training one)")
     p.add_argument("--features", default=None, help="folder of per-image .npz region features")
+    p.add_argument("--backbone", default=None, metavar="DIR",
+                   help="the local vision model a backbone checkpoint was trained on")
     p.add_argument("--labels", default=None,
                    help="label store (.sqlite): show each sample's labelled category and note")
     p.add_argument("--jpeg-quality", type=int, default=80)
@@ -30,6 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from core_model.backbone import BackboneError
     from core_model.checkpoint import CheckpointError
     from core_model.dataset import DataConfigError
     from core_model.scene import SceneError
@@ -58,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         labels = LabelStore(args.labels, create=False) if args.labels else None
-        scorer = Scorer.from_checkpoint(args.checkpoint)
+        scorer = Scorer.from_checkpoint(args.checkpoint, backbone=args.backbone)
         size = None if args.predictions or args.size == "all" else args.size
         dataset = open_split(scorer, args.data, args.split, size=size, data_seed=args.data_seed,
                              features=args.features, progress=not args.quiet)
@@ -73,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
                         "data": Path(args.data).resolve(), "split": args.split,
                         "only": args.only}, progress=not args.quiet)
     except (CheckpointError, DataConfigError, SceneError, SourceError, LabelStoreError,
-            TokenizerError, OSError) as exc:
+            TokenizerError, BackboneError, OSError) as exc:
         print(f"tdu record: {exc}", file=sys.stderr)
         return 2
     failures = sum(r["outcome"] in ("FP", "FN") for r in predictions)

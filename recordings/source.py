@@ -40,7 +40,7 @@ def open_split(scorer: Scorer, data: str | Path, split: str, *, size: int | str 
     """The split as `tdu eval` builds it for this checkpoint."""
     return split_for_checkpoint(data, split, scorer.config, scorer.tokenizer, scorer.meta,
                                 size=size, data_seed=data_seed, features=features,
-                                progress=progress)
+                                progress=progress, backbone=scorer.backbone)
 
 
 def compute_predictions(scorer: Scorer, dataset: MLUFIDataset, checkpoint: str | Path
@@ -93,7 +93,9 @@ def cases(dataset: MLUFIDataset, predictions: list[dict]) -> Iterator[Case]:
             name = r["image_file"]
             image = load_image(dataset.records[name].image_path)
         record, regions = dataset.records[name], dataset.regions[name]
-        features = regions.inputs if dataset.config.region_features == "precomputed" else None
+        # precomputed or a backbone's pooled features: the scene scores from the dataset's own
+        features = (regions.inputs if dataset.config.region_features in ("precomputed", "backbone")
+                    else None)
         scene = Scene(boxes=regions.boxes, image=image, features=features,
                       width=record.width, height=record.height)
         yield Case(r, scene, record.gt_boxes)

@@ -30,6 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "optional 'features' (.npz path) and 'instructions'; default: proposed boxes")
     p.add_argument("--checkpoint", type=Path, help="checkpoint folder; default: the shipped "
                    "demo model ($TDU_CHECKPOINT overrides it)")
+    p.add_argument("--backbone", type=Path, help="the local vision model a backbone checkpoint "
+                   "was trained on (a Hugging Face folder)")
     d = p.add_argument_group("dataset mode", "step through a split's predictions: target box "
                              "green, scored candidate blue, filtered by confusion cell")
     d.add_argument("--data", type=Path, help="dataset folder (as for tdu eval); opens dataset "
@@ -63,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(max(1, args.threads))
     from core_model import Scorer
+    from core_model.backbone import BackboneError
     from core_model.checkpoint import CheckpointError
     from core_model.scene import SceneError
 
@@ -82,13 +85,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         dtype = getattr(torch, args.dtype)
-        scorer = (Scorer.from_checkpoint(args.checkpoint, dtype=dtype) if args.checkpoint
-                  else Scorer.default(dtype=dtype))
+        scorer = (Scorer.from_checkpoint(args.checkpoint, dtype=dtype, backbone=args.backbone)
+                  if args.checkpoint else Scorer.default(dtype=dtype, backbone=args.backbone))
         scene, examples = scene_from_files(args.image, args.regions)
         name = args.image.name if args.image else "example scene"
         app = ViewerApp(scorer, StartScene(scene, name, examples), host=args.host,
                         port=args.port)
-    except (CheckpointError, SceneError, PortTaken, OSError) as exc:
+    except (CheckpointError, SceneError, BackboneError, PortTaken, OSError) as exc:
         print(f"tdu-viewer: {exc}", file=sys.stderr)
         return 2
     return serve(app, args.host, f"{name} ({len(scene)} regions)")
@@ -99,6 +102,7 @@ def serve_dataset(args: argparse.Namespace) -> int:
     import torch
 
     from core_model import Scorer
+    from core_model.backbone import BackboneError
     from core_model.checkpoint import CheckpointError
     from core_model.dataset import DataConfigError
     from core_model.paths import default_checkpoint
@@ -123,7 +127,8 @@ def serve_dataset(args: argparse.Namespace) -> int:
         return 2
     try:
         checkpoint = args.checkpoint or default_checkpoint()
-        scorer = Scorer.from_checkpoint(checkpoint, dtype=getattr(torch, args.dtype))
+        scorer = Scorer.from_checkpoint(checkpoint, dtype=getattr(torch, args.dtype),
+                                        backbone=args.backbone)
         labels = LabelStore(args.labels) if args.labels else None
         source = DataSource.open(scorer, checkpoint, args.data, args.split,
                                  predictions=args.predictions,
@@ -132,7 +137,7 @@ def serve_dataset(args: argparse.Namespace) -> int:
         app = DatasetApp(source, failures=args.failures, labels=labels, host=args.host,
                          port=args.port)
     except (CheckpointError, DataConfigError, SceneError, SourceError, LabelStoreError,
-            BrowseError, PortTaken, OSError) as exc:
+            BrowseError, BackboneError, PortTaken, OSError) as exc:
         print(f"tdu-viewer: {exc}", file=sys.stderr)
         return 2
     made_by = {str(Path(r["checkpoint"]).resolve()) for r in source.predictions
