@@ -48,7 +48,7 @@ def save_checkpoint(folder: str | Path, model: TargetDependentUniter,
                       "fingerprint": tokenizer.fingerprint(), "folder": TOKENIZER_DIR},
         "region_features": {"kind": cfg.region_features, "dim": cfg.feature_dim,
                             "crop_size": cfg.crop_size if cfg.region_features == "cnn" else None,
-                            "backbone": cfg.backbone},
+                            **({"backbone": cfg.backbone} if cfg.backbone else {})},
         "extra": extra or {},
     }
     (folder / CONFIG).write_text(json.dumps(meta, indent=2))

@@ -215,3 +215,12 @@ def test_tdu_features_writes_what_a_precomputed_model_reads(toy, vit, resnet, tm
                  "--features", str(out), "--out", str(tmp_path / "run"), "--steps", "2",
                  "--batch-size", "8", "--eval-every", "2", "--sizes", "all",
                  "--precision", "fp32", "--no-progress"]) == 0
+
+
+def test_pretraining_reads_the_backbone_frozen(toy, vit, tmp_path):
+    out = tmp_path / "pre"
+    assert main(["pretrain", "--data", str(toy), *MICRO, "--backbone", str(vit), "--out", str(out),
+                 "--steps", "4", "--batch-size", "8", "--mix", "itm:1,mlm:1,mrfr:1,mrc:1",
+                 "--precision", "fp32", "--no-progress"]) == 0
+    model, _, _ = load_checkpoint(out / "backbone", backbone=VisionBackbone(vit))
+    assert model.config.backbone["model_type"] == "vit"
