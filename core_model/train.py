@@ -282,7 +282,7 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
         if not (latest / STATE_FILE).is_file():
             raise CheckpointError(f"nothing to resume: {latest / STATE_FILE} does not exist")
         model, tokenizer, meta = load_checkpoint(latest, backbone=backbone)
-        if meta["model"] != model_config.to_dict():
+        if model.config != model_config:  # as read, so fields added since take defaults
             raise CheckpointError(f"{latest} was trained with another model config; resume "
                                   f"with the same --config")
         state = torch.load(latest / STATE_FILE, weights_only=False)
