@@ -44,4 +44,4 @@ def scene_batch(ids: Sequence[int], regions: torch.Tensor, region_loc: torch.Ten
                  target_index=torch.as_tensor(list(candidates), dtype=torch.long),
                  context_index=torch.arange(n).expand(b, -1),
                  context_mask=torch.ones((b, n), dtype=torch.bool),
-                 regions_encoded=regions_encoded)
+                 regions_encoded=regions_encoded, one_scene=True)

@@ -37,6 +37,8 @@ class Batch:
     regions_encoded: bool = False  # `regions` already holds the (frozen) region encoder's output
     images: tuple[torch.Tensor, ...] | None = None  # a training vision backbone's inputs, one
     #                                                 [3, h, w] per image; regions then [R, 5]
+    one_scene: bool = False      # every sequence has the same text and context, only the target
+    #                              differs (a scene's candidates): the first layer shares work
 
     def to(self, device: torch.device | str) -> Batch:
         return Batch(**{f.name: getattr(self, f.name).to(device)
@@ -144,9 +146,22 @@ class GeometryBias(nn.Module):
     def forward(self, region_loc: torch.Tensor, text_len: int) -> torch.Tensor:
         """[B, M, 7] boxes of the target and context tokens -> [layers, B, heads, L, L] with
         L = text_len + M; zero wherever a word piece is the query or the key."""
+        return self._spread(self._pairs(region_loc), text_len)
+
+    def of_scene(self, region_loc: torch.Tensor, order: torch.Tensor, text_len: int
+                 ) -> torch.Tensor:
+        """The same for a scene's candidates: [R, 7] boxes of its regions and [B, M] which
+        region sits at each target and context slot. Every pair of regions goes through the MLP
+        once, instead of once per candidate (N^2 per candidate is most of the cost at N=300)."""
+        pairs = self._pairs(region_loc[None])[0]                     # [R, R, layers * heads]
+        return self._spread(pairs[order[:, :, None], order[:, None, :]], text_len)
+
+    def _pairs(self, region_loc: torch.Tensor) -> torch.Tensor:
         geometry = relative_geometry(region_loc.float()).to(self.mlp[0].weight.dtype)
-        bias = self.mlp(geometry).permute(3, 0, 1, 2)                # [layers * heads, B, M, M]
-        bias = F.pad(bias, (text_len, 0, text_len, 0))
+        return self.mlp(geometry)                                    # [B, M, M, layers * heads]
+
+    def _spread(self, pairs: torch.Tensor, text_len: int) -> torch.Tensor:
+        bias = F.pad(pairs.permute(3, 0, 1, 2), (text_len, 0, text_len, 0))
         b, length = bias.shape[1], bias.shape[-1]
         return bias.view(self.num_layers, self.num_heads, b, length, length).transpose(1, 2)
 
@@ -189,17 +204,27 @@ class SelfAttention(nn.Module):
         self.attention_dropout = nn.Dropout(config.attention_dropout)
 
     def forward(self, x: torch.Tensor, key_mask: torch.Tensor, bias: torch.Tensor | None = None,
-                query: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """`query`: attend from that position alone (keys and values from all), [B, 1, H]."""
+                query: int | None = None, shared_except: int | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        """`query`: attend from that position alone (keys and values from all), [B, 1, H].
+        `shared_except`: the sequences equal the first but at that position, so the others are
+        projected once for all."""
         b, length, h = x.shape
-        if query is None:
+        if shared_except is not None:
+            t = shared_except
+            once, own = self.qkv(x[:1]), self.qkv(x[:, t:t + 1])
+            q, k, v = torch.cat([once[:, :t].expand(b, -1, -1), own,
+                                 once[:, t + 1:].expand(b, -1, -1)], 1).split(h, dim=2)
+            q = q if query is None else q[:, query:query + 1]
+        elif query is None:
             q, k, v = self.qkv(x).split(h, dim=2)
         else:
             w_q, w_kv = self.qkv.weight.split([h, 2 * h])
             b_q, b_kv = self.qkv.bias.split([h, 2 * h])
             q = F.linear(x[:, query:query + 1], w_q, b_q)
             k, v = F.linear(x, w_kv, b_kv).split(h, dim=2)
-            bias = None if bias is None else bias[:, :, query:query + 1]
+        if query is not None and bias is not None:
+            bias = bias[:, :, query:query + 1]
         q, k, v = (t.view(b, t.shape[1], self.num_heads, h // self.num_heads).transpose(1, 2)
                    for t in (q, k, v))
         scores = (q @ k.transpose(-2, -1)) / math.sqrt(h // self.num_heads)
@@ -225,8 +250,9 @@ class TransformerLayer(nn.Module):
         self.dropout = nn.Dropout(config.dropout)
 
     def forward(self, x: torch.Tensor, key_mask: torch.Tensor, bias: torch.Tensor | None = None,
-                query: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        a, probs = self.attention(x, key_mask, bias, query)
+                query: int | None = None, shared_except: int | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        a, probs = self.attention(x, key_mask, bias, query, shared_except)
         if query is not None:
             x = x[:, query:query + 1]
         x = self.attention_norm(x + self.dropout(a))
@@ -307,13 +333,18 @@ class TargetDependentUniter(nn.Module):
         x, key_mask = self.embed(batch, features)
         biases = [None] * len(self.layers)
         if self.geometry_bias is not None:
-            boxes = torch.cat([batch.region_loc[batch.target_index][:, None],
-                               batch.region_loc[batch.context_index]], dim=1)
-            biases = self.geometry_bias(boxes, batch.input_ids.shape[1])
+            order = torch.cat([batch.target_index[:, None], batch.context_index], dim=1)
+            biases = (self.geometry_bias.of_scene(batch.region_loc, order, batch.input_ids.shape[1])
+                      if batch.one_scene else
+                      self.geometry_bias(batch.region_loc[order], batch.input_ids.shape[1]))
         attentions = []
         last = len(self.layers) - 1
+        # a scene's candidates differ only at the target token until the first layer mixes it in
+        shared = (batch.input_ids.shape[1] if batch.one_scene and x.shape[0] > 1
+                  and not self.training else None)   # dropout would make the rows differ
         for i, (layer, bias) in enumerate(zip(self.layers, biases, strict=True)):
-            x, probs = layer(x, key_mask, bias, only if i == last else None)
+            x, probs = layer(x, key_mask, bias, only if i == last else None,
+                             shared if i == 0 else None)
             if output_attentions:
                 attentions.append(probs)
         return x, key_mask, tuple(attentions) if output_attentions else None

@@ -160,12 +160,15 @@ def log_scene(rec: rr.RecordingStream, image: np.ndarray, boxes: np.ndarray, pro
         labels=[f"r{k} {q:.2f}" for k, q in enumerate(probs)], show_labels=False, radii=THIN,
         draw_order=10.0))
     cand = int(pred["cand_idx"])
+    # a candidate that is the target lies on it: one chip says both, or the two cover each other
+    same = bool(pred["label"])
     rec.log(bp.TARGET, rr.Boxes2D(array=[pred["target_box"]], array_format=rr.Box2DFormat.XYXY,
-                                  colors=[GREEN], labels=["target"], radii=THICK,
-                                  draw_order=20.0))
+                                  colors=[GREEN], labels=["target"], show_labels=not same,
+                                  radii=THICK, draw_order=20.0))
     rec.log(bp.CANDIDATE, rr.Boxes2D(
         array=[pred["cand_box"]], array_format=rr.Box2DFormat.XYXY, colors=[BLUE],
-        labels=[f"candidate r{cand} p {float(probs[cand]):.2f}"], radii=THICK, draw_order=30.0))
+        labels=[f"{'target = ' if same else ''}candidate r{cand} p {float(probs[cand]):.2f}"],
+        radii=THICK, draw_order=30.0))
 
 
 def log_attention(rec: rr.RecordingStream, result: ScoreResult, cand: int) -> None:
@@ -188,14 +191,18 @@ def md(text: str) -> str:
 
 
 def instruction_markdown(pred: dict, encoding: Encoding, p: float) -> str:
+    """Short enough for its panel: every piece on one line, a table for the OOV words only (a
+    table row per word pushed the rest of the text out of view)."""
     truth = "the target" if pred["label"] else "not the target"
     lines = [f"## {md(pred['instruction'])}", "",
              f"**{pred['outcome']}**: candidate r{pred['cand_idx']} is {truth}; p = {p:.3f} "
              f"(eval: {float(pred['p']):.3f})", "",
-             "| word | word pieces | |", "|---|---|---|"]
-    for w in encoding.words:
-        mark = f"**{md('[UNK]')}**" if w.unknown else "**split**" if w.split else ""
-        lines.append(f"| {md(w.text)} | {' '.join(md(x) for x in w.pieces)} | {mark} |")
+             f"word pieces: {' · '.join(md(x) for x in encoding.pieces[1:-1])}", ""]
+    if encoding.oov_words:
+        lines += ["| OOV word | word pieces | |", "|---|---|---|"]
+        lines += [f"| {md(w.text)} | {' '.join(md(x) for x in w.pieces)} | "
+                  f"{'**' + md('[UNK]') + '**' if w.unknown else 'split'} |"
+                  for w in encoding.oov_words]
     if encoding.truncated:
         lines += ["", f"*truncated from {encoding.original_length} word pieces*"]
     lines += ["", f"sample {md(pred['id'])} · image {md(pred['image_file'])} · IoU with the "

@@ -317,3 +317,28 @@ def test_the_last_layer_for_the_heads_token_alone_is_exact(overrides):
         full = model(batch, output_hidden=True).logits
     torch.testing.assert_close(fast, full, atol=1e-5, rtol=0)
     assert fast.shape == (batch.size, 2) and not torch.allclose(fast[0], fast[1])
+
+
+@pytest.mark.parametrize("overrides", [dict(num_layers=2), dict(num_layers=1),
+                                       dict(num_layers=2, geometry_bias=True,
+                                            head_source="target")])
+def test_a_scenes_shared_first_layer_projections_are_exact(overrides, tokenizer):
+    """Scene batches project the tokens every candidate shares once; the probabilities and the
+    attention maps must equal those of projecting every sequence on its own."""
+    import dataclasses
+    torch.manual_seed(0)
+    model = TargetDependentUniter(make_config("tiny", **overrides)).eval()
+    if model.geometry_bias is not None:
+        torch.nn.init.normal_(model.geometry_bias.mlp[-1].weight, std=0.5)
+    prepared = Scorer(model, tokenizer).prepare(random_scene(7, model.config.feature_dim))
+    ids = tokenizer.encode("grab the red bottle next to the blue can").ids
+    shared = scene_batch(ids, prepared.regions, prepared.region_loc, range(7),
+                         regions_encoded=True)
+    alone = dataclasses.replace(shared, one_scene=False)
+    with torch.no_grad():
+        for kwargs in ({}, {"output_attentions": True}):
+            a, b = model(shared, **kwargs), model(alone, **kwargs)
+            torch.testing.assert_close(a.probs, b.probs, atol=1e-5, rtol=0)
+            for x, y in zip(a.attentions or (), b.attentions or (), strict=True):
+                torch.testing.assert_close(x, y, atol=1e-6, rtol=0)
+    assert len(set(np.round(a.probs.numpy(), 5))) > 1

@@ -106,7 +106,8 @@ def test_a_failure_recording_matches_the_eval_output(run, tmp_path, capsys):
     _, suggested = column(store, bp.INFO, "suggested")
     assert set(suggested) <= {"ER", "AE", "OOV", "IVI", "OCE"}
     _, instructions = column(store, bp.INSTRUCTION, "TextDocument:text")
-    assert all("| word | word pieces |" in d for d in instructions)
+    assert all("word pieces: " in d for d in instructions)
+    assert all(("| OOV word |" in d) == ("| split |" in d or "UNK" in d) for d in instructions)
     for entity in (bp.IMAGE, bp.ATTENTION_MEAN, bp.ATTENTION_ROLLOUT):
         _, blobs = column(store, entity, "EncodedImage:blob")
         assert len(blobs) == len(failures) and all(len(b) > 100 for b in blobs)

@@ -150,3 +150,24 @@ def test_typing_fast_shows_only_the_last_instructions_ranking(server, scorer):
     queue.stop()
     assert [text for t, text in shown if t > typed_last] == [texts[-1]]
     assert page.session.result.instruction == texts[-1]
+
+
+def test_an_instruction_with_nothing_to_read_is_shown_as_refused(server, scorer):
+    page = make_page(server, scorer)
+    page.set_instruction("?!.,;:-...!!!")
+    assert "nothing to read" in page.instruction.pieces.content
+    assert page.session.result is None                # no ranking drawn for it
+    page.set_instruction("grab the red can")
+    assert page.session.result is not None and "nothing" not in page.instruction.pieces.content
+
+
+def test_a_taken_port_creates_no_label_store(tmp_path, capsys):
+    from viewer.cli import main
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        labels = tmp_path / "labels.sqlite"
+        assert main(["--data", str(tmp_path), "--failures", "--labels", str(labels),
+                     "--port", str(port)]) == 2
+    assert f"port {port}" in capsys.readouterr().err and not labels.exists()
