@@ -167,7 +167,7 @@ def log_scene(rec: rr.RecordingStream, image: np.ndarray, boxes: np.ndarray, pro
                                   radii=THICK, draw_order=20.0))
     rec.log(bp.CANDIDATE, rr.Boxes2D(
         array=[pred["cand_box"]], array_format=rr.Box2DFormat.XYXY, colors=[BLUE],
-        labels=[f"{'target = ' if same else ''}candidate r{cand} p {float(probs[cand]):.2f}"],
+        labels=[f"r{cand}{' = target' if same else ''} p {float(probs[cand]):.2f}"],
         radii=THICK, draw_order=30.0))
 
 
