@@ -302,11 +302,14 @@ class MLUFIDataset(torch.utils.data.Dataset):
 
 
 def training_order(dataset: MLUFIDataset, batch_size: int, epoch: int, seed: int,
-                   per_image: int = 4) -> list[list[int]]:
+                   per_image: int = 4, bucket_pool: int = 0) -> list[list[int]]:
     """The batches of one epoch, a pure function of (seed, epoch) so a resumed run replays them.
 
     Samples are shuffled in chunks of up to `per_image` from the same image, so a batch of 32
-    covers ~8 images and the region encoder runs on ~8 images' regions rather than 32's."""
+    covers ~8 images and the region encoder runs on ~8 images' regions rather than 32's.
+    `bucket_pool` > 1: each run of that many batches is re-cut after sorting its chunks by
+    context regions and word pieces, and the epoch's batches shuffled, so a batch pads little;
+    the samples (all but the last partial batch's, as without) are the same."""
     rng = np.random.default_rng(stable_seed(seed, "order", epoch))
     by_image: dict[str, list[int]] = {}
     for i, s in enumerate(dataset.samples):
@@ -315,8 +318,33 @@ def training_order(dataset: MLUFIDataset, batch_size: int, epoch: int, seed: int
     for name in sorted(by_image):
         idx = rng.permutation(by_image[name]).tolist()
         chunks += [idx[k:k + per_image] for k in range(0, len(idx), per_image)]
-    order = [i for c in rng.permutation(len(chunks)) for i in chunks[c]]
-    return [order[k:k + batch_size] for k in range(0, len(order) - batch_size + 1, batch_size)]
+    shuffled = [chunks[c] for c in rng.permutation(len(chunks))]
+    order = np.array([i for chunk in shuffled for i in chunk], dtype=np.int64)
+    order = order[:len(order) - len(order) % batch_size]
+    if bucket_pool > 1:
+        order = bucketed(dataset, order, shuffled, batch_size * bucket_pool)
+    batches = order.reshape(-1, batch_size).tolist()
+    if bucket_pool > 1:
+        batches = [batches[b] for b in rng.permutation(len(batches))]
+    return batches
+
+
+def bucketed(dataset: MLUFIDataset, order: np.ndarray, chunks: list[list[int]],
+             pool: int) -> np.ndarray:
+    """`order` with each run of `pool` samples sorted by its chunks' (context regions, longest
+    instruction), a chunk kept together."""
+    chunk_of = np.empty(len(dataset), dtype=np.int64)
+    text = np.zeros(len(chunks), dtype=np.int64)
+    regions = np.zeros(len(chunks), dtype=np.int64)
+    for c, chunk in enumerate(chunks):
+        chunk_of[chunk] = c
+        text[c] = max(len(dataset.token_ids[i]) for i in chunk)
+        regions[c] = len(dataset.context_slots[dataset.samples[chunk[0]].image_file])
+    out = order.copy()
+    for start in range(0, len(order), pool):
+        c = chunk_of[order[start:start + pool]]
+        out[start:start + pool] = order[start:start + pool][np.lexsort((c, text[c], regions[c]))]
+    return out
 
 
 def split_for_checkpoint(data: str | Path, split: str, config: ModelConfig,

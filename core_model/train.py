@@ -34,12 +34,15 @@ from .checkpoint import (
 from .config import ModelConfig
 from .dataset import DataConfigError, MLUFIDataset, training_order
 from .evaluate import confusion, predict
-from .model import TargetDependentUniter
+from .model import Batch, ModelOutput, TargetDependentUniter
+from .precision import autocast, resolve_dtype
 from .text_init import apply_text_init
 from .tokenizer import InstructionTokenizer
 from .uniter_init import apply_uniter_init
 
 STATE_FILE = "trainer_state.pt"
+# What a saved run used for the settings it predates, where today's default differs.
+PREDATES = {"bucket_pool": 0}
 
 
 @dataclass
@@ -57,7 +60,10 @@ class TrainConfig:
     eval_every: int = 2_000
     log_every: int = 50
     seed: int = 0
-    precision: str = "bf16"       # bf16 autocast (AMX) or fp32
+    precision: str = "auto"       # --dtype: auto (bf16 autocast where native), float32 or
+    #                               bfloat16; runs saved before `auto` say bf16 or fp32
+    bucket_pool: int = 16         # batches drawn from pools of this many, sorted by length,
+    #                               so a batch pads less; 0: no bucketing
     freeze_region_encoder: bool = False
     per_image: int = 4            # samples of one image kept together in a batch
     sizes: dict[str, int | str | None] = field(
@@ -144,6 +150,42 @@ def place_heads_for(train_set: MLUFIDataset, hidden_size: int) -> tuple[PlaceHea
 def set_region_encoder_frozen(model: TargetDependentUniter, frozen: bool) -> None:
     for p in model.region_encoder.parameters():
         p.requires_grad_(not frozen)
+
+
+def train_mode(model: TargetDependentUniter, frozen_region_encoder: bool) -> None:
+    """Dropout on; a frozen region encoder stays in eval mode (its BatchNorm statistics fixed)."""
+    model.train()
+    if frozen_region_encoder:
+        model.region_encoder.eval()
+
+
+def train_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: Batch, lr: float,
+               cfg: TrainConfig, amp: torch.autocast,
+               place: tuple[PlaceHeads, torch.Tensor] | None = None, world: int = 1
+               ) -> tuple[ModelOutput, torch.Tensor, torch.Tensor]:
+    """One optimizer step as `tdu train` takes it (bench/bench_train.py times this function):
+    (the model's output, the place loss or 0, the gradient norm before clipping). `place`: the
+    place heads and the batch's [B, 2] labels; `model` may be DDP-wrapped."""
+    for group in optimizer.param_groups:
+        group["lr"] = lr * group.get("lr_scale", 1.0)
+    place_loss = torch.zeros(())
+    with amp:
+        out = model(batch, output_hidden=place is not None)
+        loss = out.loss
+        if place is not None:
+            heads, labels = place
+            place_loss = heads.loss(out.hidden[:, batch.input_ids.shape[1]], labels[:, 0],
+                                    labels[:, 1])
+            loss = loss + cfg.place_aux * place_loss
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if place is not None and world > 1:  # outside DDP: average their gradients here
+        for p in place[0].parameters():
+            dist.all_reduce(p.grad)
+            p.grad /= world
+    grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
+    optimizer.step()
+    return out, place_loss.detach(), grad_norm
 
 
 class Run:
@@ -292,7 +334,7 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
             raise CheckpointError(f"{latest} was trained with another model config; resume "
                                   f"with the same --config")
         state = load_training_state(latest / STATE_FILE)
-        cfg = TrainConfig(**{**state["train_config"], "steps": cfg.steps})
+        cfg = TrainConfig(**{**PREDATES, **state["train_config"], "steps": cfg.steps})
     else:
         model = initial_model(model_config, cfg, tokenizer, backbone)
         if cfg.init_uniter:
@@ -340,54 +382,38 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
     if rank == 0 and not resume:
         (out / "train_config.json").write_text(json.dumps(
             {"command": command, "model": model_config.to_dict(), "train": asdict(cfg),
-             "data": str(data),
+             "dtype": str(resolve_dtype(cfg.precision)).removeprefix("torch."), "data": str(data),
              "world_size": world, "sizes": {k: len(v) for k, v in datasets.items()}}, indent=2))
 
     batches_per_epoch = len(training_order(train_set, cfg.batch_size, 0, cfg.seed, cfg.per_image))
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
+    amp = autocast(cfg.precision)
     bar = tqdm(total=cfg.steps, initial=step, disable=not progress or rank != 0,
                desc="train", dynamic_ncols=True)
     tick = time.perf_counter()
     extra = {"train_config": asdict(cfg), "data": str(data)}
     order_epoch, order = -1, []
     last = min(cfg.steps, stop_at or cfg.steps)
+    train_mode(model, cfg.freeze_region_encoder)
     while step < last:
         epoch, position = divmod(step, batches_per_epoch)
         if epoch != order_epoch:
-            order = training_order(train_set, cfg.batch_size, epoch, cfg.seed, cfg.per_image)
+            order = training_order(train_set, cfg.batch_size, epoch, cfg.seed, cfg.per_image,
+                                   cfg.bucket_pool)
             order_epoch = epoch
         indices = order[position]
         shard = indices[rank * (len(indices) // world):(rank + 1) * (len(indices) // world)]
         batch = train_set.collate(shard)
-        model.train()
-        if cfg.freeze_region_encoder:
-            model.region_encoder.eval()
-        for group in optimizer.param_groups:
-            group["lr"] = learning_rate(step, cfg) * group.get("lr_scale", 1.0)
-        with autocast:
-            out_ = ddp(batch, output_hidden=place_heads is not None)
-            loss = out_.loss
-            if place_heads is not None:
-                labels = torch.from_numpy(place_labels[shard])
-                place_loss = place_heads.loss(out_.hidden[:, batch.input_ids.shape[1]],
-                                              labels[:, 0], labels[:, 1])
-                loss = loss + cfg.place_aux * place_loss
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        if place_heads is not None and world > 1:  # outside DDP: average their gradients here
-            for p in place_heads.parameters():
-                dist.all_reduce(p.grad)
-                p.grad /= world
-        grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
-        optimizer.step()
+        place = (place_heads, torch.from_numpy(place_labels[shard])) if place_heads is not None else None
+        out_, place_loss, grad_norm = train_step(ddp, optimizer, batch, learning_rate(step, cfg),
+                                                 cfg, amp, place, world)
         step += 1
         stats = torch.stack([out_.loss.detach().float(),
-                             (out_.logits.argmax(-1) == batch.labels).float().mean(),
-                             place_loss.detach() if place_heads is not None else torch.zeros(())])
+                             (out_.logits.argmax(-1) == batch.labels).float().mean(), place_loss])
         if world > 1:  # log the global batch's figures, not rank 0's shard
             dist.all_reduce(stats)
             stats /= world
-        window.append((float(stats[0]), float(stats[1]), len(shard) * world, float(stats[2])))
+        loss_value, accuracy, place_value = stats.tolist()
+        window.append((loss_value, accuracy, len(shard) * world, place_value))
         bar.update(1)
         if step % cfg.log_every == 0 or step == cfg.steps:
             now = time.perf_counter()
@@ -406,6 +432,7 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
         if evaluate_now or step == last:
             if evaluate_now and rank == 0:
                 best = evaluate_and_save(model, tokenizer, datasets, run, step, best, extra)
+                train_mode(model, cfg.freeze_region_encoder)
             state = {"optimizer": optimizer.state_dict(), "step": step, "best": best,
                      "torch_rng": torch.get_rng_state(), "train_config": asdict(cfg),
                      "log_window": window, "wall_seconds": wall + time.time() - started,
