@@ -10,6 +10,7 @@ from pathlib import Path
 
 from .cli_pretrain import parse_mix
 from .experiment import METHODS, ExperimentConfig, run_table2
+from .precision import add_dtype_argument
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -45,6 +46,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="torch threads, split between the --jobs processes")
     p.add_argument("--jobs", type=int, default=1,
                    help="domains fine-tuned side by side, one process each (2 on two cores)")
+    add_dtype_argument(p)
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -77,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
                   itm_hard_negatives=args.itm_hard_negatives, ot_weight=args.ot_weight,
                   detector_steps=args.detector_steps,
                   domain_detector_steps=args.domain_detector_steps, eval_every=args.eval_every,
-                  augment_detector=args.augment_detector,
+                  augment_detector=args.augment_detector, precision=args.dtype,
                   data_root=args.data_root, out=args.out, report=args.report)
     command = "tdu " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     print(f"wrote {run_table2(cfg, command, not args.no_progress, args.jobs)}")

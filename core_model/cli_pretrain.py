@@ -10,6 +10,7 @@ import sys
 from .backbone import BACKBONE_HELP
 from .cli_train import parse_overrides
 from .config import make_config
+from .precision import add_dtype_argument
 from .pretrain import TASKS, PretrainConfig, pretrain
 
 
@@ -33,7 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ot-weight", type=float, default=d.ot_weight)
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--data-seed", type=int, default=d.data_seed)
-    p.add_argument("--precision", choices=["bf16", "fp32"], default=d.precision)
+    add_dtype_argument(p)
     p.add_argument("--save-every", type=int, default=d.save_every)
     p.add_argument("--init", default=None, help="run or checkpoint to start from")
     p.add_argument("--region-encoder", default=None, metavar="RUN",
@@ -71,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
                          warmup=args.warmup, mix=parse_mix(args.mix),
                          itm_hard_negatives=args.itm_hard_negatives,
                          itm_object_negatives=args.itm_object_negatives, ot_weight=args.ot_weight,
-                         seed=args.seed, data_seed=args.data_seed, precision=args.precision,
+                         seed=args.seed, data_seed=args.data_seed, precision=args.dtype,
                          save_every=args.save_every, init=args.init,
                          region_encoder_init=args.region_encoder,
                          freeze_region_encoder=args.freeze_region_encoder,

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from .backbone import BACKBONE_HELP
 from .config import make_config
+from .precision import add_dtype_argument
 from .train import TrainConfig, parse_sizes, seeds_summary, train
 from .uniter_init import parse_layers
 
@@ -51,7 +52,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=int, default=1, help="train N seeds (seed, seed+1, ...)")
     p.add_argument("--data-seed", type=int, default=d.data_seed,
                    help="seed of the simulated detector and the negative draw")
-    p.add_argument("--precision", choices=["bf16", "fp32"], default=d.precision)
+    add_dtype_argument(p)
+    p.add_argument("--bucket-pool", type=int, default=d.bucket_pool,
+                   help="batches are cut from pools of this many, sorted by regions and word "
+                        "pieces, so they pad less (0: off)")
     p.add_argument("--freeze-region-encoder", action="store_true",
                    help="train the transformer only (ablation (i) of Table II)")
     p.add_argument("--per-image", type=int, default=d.per_image,
@@ -105,8 +109,9 @@ def run(args: argparse.Namespace) -> int:
     cfg = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                       betas=(args.beta1, args.beta2), weight_decay=args.weight_decay,
                       warmup=args.warmup, clip=args.clip, eval_every=args.eval_every,
-                      log_every=args.log_every, seed=args.seed, precision=args.precision,
+                      log_every=args.log_every, seed=args.seed, precision=args.dtype,
                       freeze_region_encoder=args.freeze_region_encoder, per_image=args.per_image,
+                      bucket_pool=args.bucket_pool,
                       sizes=parse_sizes(args.sizes), data_seed=args.data_seed,
                       context_fraction=args.context_fraction,
                       hard_negatives=args.hard_negatives, place_swaps=args.place_swaps,

@@ -80,6 +80,7 @@ class ExperimentConfig:
     itm_hard_negatives: float = 1.0
     ot_weight: float = 0.0
     augment_detector: bool = False    # RAC with random flip, shift, scale and brightness
+    precision: str = "auto"           # every stage's --dtype (core_model/precision.py)
     workers: int = 2
 
 
@@ -107,13 +108,15 @@ def ensure_data(path: Path, domain: str, images: int, seed: int, workers: int) -
 def check_reusable(out: Path, file: str, section: str, wanted: PretrainConfig | TrainConfig
                    ) -> None:
     """A stage found in --out is reused only if it ran with the settings asked for now; a
-    setting it predates counts as that setting's default."""
+    setting it predates counts as that setting's default. The precision is not compared: it
+    sets the speed (and bf16 rounding), so a stage run in bf16 is reused on a CPU without it."""
     path = out / file
     if not path.is_file():
         return
     saved = json.loads(path.read_text())[section]
     want, default = (json.loads(json.dumps(asdict(c))) for c in (wanted, type(wanted)()))
-    differ = [k for k, v in want.items() if saved.get(k, default[k]) != v]
+    differ = [k for k, v in want.items()
+              if k != "precision" and saved.get(k, default[k]) != v]
     if differ:
         raise ValueError(f"{out} was run with other settings ({', '.join(differ)}); pass "
                          "another --out, or delete that folder to redo it")
@@ -192,11 +195,11 @@ def shared_stages(cfg: ExperimentConfig, progress: bool) -> dict[str, dict]:
     detector, pre = cfg.out / "detector", cfg.out / "pretrain"
     stages = {"generic detector": ensure_pretrained(detector, corpus, cfg.config, PretrainConfig(
         steps=cfg.detector_steps, batch_size=cfg.batch_size, lr=1e-3, mix={"rac": 1},
-        augment=cfg.augment_detector), progress)}
+        augment=cfg.augment_detector, precision=cfg.precision), progress)}
     stages["pretraining"] = ensure_pretrained(pre, corpus, cfg.config, PretrainConfig(
         steps=cfg.pretrain_steps, batch_size=cfg.batch_size, mix=dict(cfg.pretrain_mix),
         itm_hard_negatives=cfg.itm_hard_negatives, ot_weight=cfg.ot_weight, init=str(detector),
-        freeze_region_encoder=True), progress)
+        freeze_region_encoder=True, precision=cfg.precision), progress)
     return stages
 
 
@@ -212,7 +215,8 @@ def run_domain(cfg: ExperimentConfig, domain: str, progress: bool, threads: int 
     stages = {f"{domain} detector": ensure_pretrained(
         domain_detector, [data], cfg.config, PretrainConfig(
             steps=cfg.domain_detector_steps, batch_size=cfg.batch_size, lr=5e-4,
-            mix={"rac": 1}, init=str(detector), augment=cfg.augment_detector), progress)}
+            mix={"rac": 1}, init=str(detector), augment=cfg.augment_detector,
+            precision=cfg.precision), progress)}
     summaries: dict[tuple[str, str], list[dict]] = {}
     for key in cfg.methods:
         method = METHODS[key]
@@ -222,6 +226,7 @@ def run_domain(cfg: ExperimentConfig, domain: str, progress: bool, threads: int 
                 steps=cfg.steps, batch_size=cfg.batch_size, lr=cfg.lr, seed=seed,
                 eval_every=cfg.eval_every, sizes=dict(cfg.sizes[domain]),
                 freeze_region_encoder=True, init=str(pre) if method.pretrained else None,
+                precision=cfg.precision,
                 region_encoder_init=str(domain_detector if method.domain_detector
                                         else detector), **method.train)
             check_reusable(run, "train_config.json", "train", train_cfg)

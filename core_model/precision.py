@@ -78,6 +78,11 @@ def resolve_dtype(name: str, device: str | torch.device = "cpu") -> torch.dtype:
 
 
 
+def dtype_label(dtype: torch.dtype) -> str:
+    """float32, bfloat16: as --dtype spells it."""
+    return str(dtype).removeprefix("torch.")
+
+
 def autocast(name: str, device: str = "cpu") -> torch.autocast:
     """Training's autocast: bf16 where `name` resolves to it on `device`, else a no-op."""
     return torch.autocast(device, dtype=torch.bfloat16,

@@ -38,6 +38,7 @@ from .dataset import ImageRegions, detect_regions, image_regions
 from .ipot import ot_distance
 from .model import Batch, TargetDependentUniter
 from .pfnpic import load_split
+from .precision import autocast
 from .samples import label_regions, stable_seed
 from .tokenizer import InstructionTokenizer
 
@@ -65,7 +66,7 @@ class PretrainConfig:
     ot_weight: float = 0.1
     seed: int = 0
     data_seed: int = 0
-    precision: str = "bf16"
+    precision: str = "auto"       # --dtype (core_model/precision.py); older runs: bf16, fp32
     log_every: int = 50
     save_every: int = 1_000
     init: str | None = None               # a run or checkpoint to start from (e.g. a detector)
@@ -434,7 +435,7 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
              "images": len(corpus.images)}, indent=2))
     names = [t for t in TASKS if cfg.mix.get(t, 0) > 0]
     weights = np.array([cfg.mix[t] for t in names], float)
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
+    amp = autocast(cfg.precision)
     last = min(cfg.steps, stop_at or cfg.steps)
     losses: dict[str, list[float]] = {t: [] for t in names}
     bar = tqdm(total=cfg.steps, initial=step, disable=not progress, desc="pretrain")
@@ -447,7 +448,7 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
         model.train()
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(step, cfg)
-        with autocast:
+        with amp:
             loss = task_loss(model, corpus, task, chosen, cfg, rng, gen)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()

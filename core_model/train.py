@@ -35,7 +35,7 @@ from .config import ModelConfig
 from .dataset import DataConfigError, MLUFIDataset, training_order
 from .evaluate import confusion, predict
 from .model import Batch, ModelOutput, TargetDependentUniter
-from .precision import autocast, resolve_dtype
+from .precision import autocast, dtype_label, resolve_dtype
 from .text_init import apply_text_init
 from .tokenizer import InstructionTokenizer
 from .uniter_init import apply_uniter_init
@@ -382,7 +382,7 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
     if rank == 0 and not resume:
         (out / "train_config.json").write_text(json.dumps(
             {"command": command, "model": model_config.to_dict(), "train": asdict(cfg),
-             "dtype": str(resolve_dtype(cfg.precision)).removeprefix("torch."), "data": str(data),
+             "dtype": dtype_label(resolve_dtype(cfg.precision)), "data": str(data),
              "world_size": world, "sizes": {k: len(v) for k, v in datasets.items()}}, indent=2))
 
     batches_per_epoch = len(training_order(train_set, cfg.batch_size, 0, cfg.seed, cfg.per_image))

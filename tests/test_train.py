@@ -122,6 +122,46 @@ def test_training_order_is_a_function_of_seed_and_epoch(toy, tokenizer):
     assert len(flat) == len(set(flat)) and all(len(b) == 8 for b in a)
 
 
+def padding(ds, batches) -> int:
+    """Padded text and context slots over the batches."""
+    total = 0
+    for b in batches:
+        text = [len(ds.token_ids[i]) for i in b]
+        regions = [len(ds.context_slots[ds.samples[i].image_file]) for i in b]
+        total += len(b) * (max(text) + max(regions)) - sum(text) - sum(regions)
+    return total
+
+
+def test_bucketed_batches_hold_the_same_samples_with_less_padding(toy, tokenizer):
+    ds = MLUFIDataset(toy, "train", micro_config(), tokenizer, size=None, progress=False)
+    for epoch in (0, 1):
+        plain = training_order(ds, 8, epoch=epoch, seed=1)
+        bucketed = training_order(ds, 8, epoch=epoch, seed=1, bucket_pool=4)
+        assert bucketed == training_order(ds, 8, epoch=epoch, seed=1, bucket_pool=4)
+        flat = [i for b in bucketed for i in b]
+        assert len(flat) == len(set(flat)) and all(len(b) == 8 for b in bucketed)
+        assert sorted(flat) == sorted(i for b in plain for i in b)  # each sample once
+        assert len(ds) - len(flat) < 8
+        assert padding(ds, bucketed) < padding(ds, plain)
+
+
+def test_a_run_saved_before_auto_and_bucketing_resumes_as_it_ran(toy, tmp_path):
+    """Its trainer state says fp32 and has no bucket_pool: it goes on without bucketing."""
+    cfg = micro_config()
+    train(toy, tmp_path / "straight", cfg, recipe(bucket_pool=0), progress=False)
+    train(toy, tmp_path / "old", cfg, recipe(bucket_pool=0), progress=False, stop_at=3)
+    path = tmp_path / "old" / "latest" / "trainer_state.pt"
+    state = torch.load(path, weights_only=False)
+    state["train_config"].pop("bucket_pool")
+    state["train_config"]["precision"] = "fp32"
+    torch.save(state, path)
+    train(toy, tmp_path / "old", cfg, recipe(), resume=True, progress=False)
+    a, _, _ = load_checkpoint(tmp_path / "straight" / "latest")
+    b, _, _ = load_checkpoint(tmp_path / "old" / "latest")
+    for name, tensor in a.state_dict().items():
+        assert torch.equal(tensor, b.state_dict()[name]), name
+
+
 def test_confusion_matrix_on_known_predictions():
     labels = np.array([1, 1, 1, 0, 0, 0, 0, 1])
     preds = np.array([1, 0, 1, 0, 1, 0, 0, 0])

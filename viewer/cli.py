@@ -17,6 +17,8 @@ LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from core_model.precision import add_dtype_argument
+
     p = argparse.ArgumentParser(
         prog="tdu-viewer", description="Interactive debugger for Target-dependent UNITER: type "
         "an instruction, see p(target) on every candidate box and the attention behind it.",
@@ -47,9 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--failures", action="store_true", help="show only failures (FP and FN)")
     d.add_argument("--labels", type=Path, help="label store (.sqlite, created if missing): "
                    "label each failure with ER/AE/OOV/IVI/OCE; needs --failures")
-    p.add_argument("--dtype", choices=("float32", "bfloat16"), default="float32",
-                   help="bfloat16 scores the paper-size model 2-3x faster on CPUs with bf16 "
-                   "units; probabilities move by about 1e-3 (docs/benchmarks.md)")
+    add_dtype_argument(p, help="auto (default): bfloat16 where the CPU has native bf16 (AMX, "
+                       "AVX512-BF16), where it scores the paper-size model 2-3x faster, else "
+                       "float32 (emulated bf16 is 8-9x slower); probabilities move by about "
+                       "1e-3 (docs/benchmarks.md)")
     p.add_argument("--threads", type=int, default=1,
                    help="torch threads per scoring worker; the viewer runs one worker per free "
                    "core (default 1: on a busy CPU two threads made each update 20x slower, "
@@ -74,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     from core_model import Scorer
     from core_model.backbone import BackboneError
     from core_model.checkpoint import CheckpointError
+    from core_model.precision import resolve_dtype
     from core_model.scene import SceneError
 
     from .app import PortTaken, StartScene, ViewerApp
@@ -91,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     try:
-        dtype = getattr(torch, args.dtype)
+        dtype = resolve_dtype(args.dtype)
         scorer = (Scorer.from_checkpoint(args.checkpoint, dtype=dtype, backbone=args.backbone)
                   if args.checkpoint else Scorer.default(dtype=dtype, backbone=args.backbone))
         scene, examples = scene_from_files(args.image, args.regions)
@@ -106,13 +110,13 @@ def main(argv: list[str] | None = None) -> int:
 
 def serve_dataset(args: argparse.Namespace) -> int:
     """Dataset mode: load the split and predictions once, then serve a page per tab."""
-    import torch
 
     from core_model import Scorer
     from core_model.backbone import BackboneError
     from core_model.checkpoint import CheckpointError
     from core_model.dataset import DataConfigError
     from core_model.paths import default_checkpoint
+    from core_model.precision import resolve_dtype
     from core_model.scene import SceneError
     from recordings.labels import LabelStore, LabelStoreError
     from recordings.source import SourceError
@@ -135,7 +139,7 @@ def serve_dataset(args: argparse.Namespace) -> int:
     try:
         check_port_free(args.host, args.port)
         checkpoint = args.checkpoint or default_checkpoint()
-        scorer = Scorer.from_checkpoint(checkpoint, dtype=getattr(torch, args.dtype),
+        scorer = Scorer.from_checkpoint(checkpoint, dtype=resolve_dtype(args.dtype),
                                         backbone=args.backbone)
         labels = LabelStore(args.labels) if args.labels else None
         source = DataSource.open(scorer, checkpoint, args.data, args.split,
