@@ -12,24 +12,29 @@ from .model import Batch
 
 def pad_ids(id_lists: Sequence[Sequence[int]], pad_id: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     """Right-pad word-piece ids: ([B, T] long, [B, T] bool mask)."""
-    longest = max(len(ids) for ids in id_lists)
-    ids = torch.full((len(id_lists), longest), pad_id, dtype=torch.long)
-    mask = torch.zeros((len(id_lists), longest), dtype=torch.bool)
-    for i, row in enumerate(id_lists):
-        ids[i, :len(row)] = torch.as_tensor(row, dtype=torch.long)
-        mask[i, :len(row)] = True
-    return ids, mask
+    mask = _left_mask(id_lists)
+    ids = np.full(mask.shape, pad_id, dtype=np.int64)
+    ids[mask] = _flat(id_lists)
+    return torch.from_numpy(ids), torch.from_numpy(mask)
 
 
 def pad_index(index_lists: Sequence[Sequence[int]]) -> tuple[torch.Tensor, torch.Tensor]:
     """Right-pad region index lists: ([B, N] long pointing at 0 when padded, [B, N] bool)."""
-    longest = max(len(ix) for ix in index_lists)
-    index = torch.zeros((len(index_lists), longest), dtype=torch.long)
-    mask = torch.zeros((len(index_lists), longest), dtype=torch.bool)
-    for i, row in enumerate(index_lists):
-        index[i, :len(row)] = torch.as_tensor(np.asarray(row), dtype=torch.long)
-        mask[i, :len(row)] = True
-    return index, mask
+    mask = _left_mask(index_lists)
+    index = np.zeros(mask.shape, dtype=np.int64)
+    index[mask] = _flat(index_lists)
+    return torch.from_numpy(index), torch.from_numpy(mask)
+
+
+def _left_mask(rows: Sequence[Sequence[int]]) -> np.ndarray:
+    """[B, longest] bool, True over each row's own entries. Whole-array numpy work: a tensor
+    per row cost 5 ms of host time per training batch of 64 (bench/bench_train.py --profile)."""
+    lengths = np.fromiter((len(r) for r in rows), dtype=np.int64, count=len(rows))
+    return np.arange(lengths.max()) < lengths[:, None]
+
+
+def _flat(rows: Sequence[Sequence[int]]) -> np.ndarray:
+    return np.concatenate([np.asarray(r, dtype=np.int64) for r in rows])
 
 
 def scene_batch(ids: Sequence[int], regions: torch.Tensor, region_loc: torch.Tensor,
