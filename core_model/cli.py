@@ -42,9 +42,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    import torch
+
     from .allocator import return_freed_memory
     from .checkpoint import CheckpointError
+    from .threads import choose_threads
     return_freed_memory()   # record and eval score scene after scene: see allocator.py
+    torch.set_num_threads(choose_threads()[0])   # a command's --threads overrides it
     try:
         return importlib.import_module(args._module).run(args) or 0
     except KeyboardInterrupt:

@@ -26,14 +26,16 @@ def compute_report() -> str:
     import torch
 
     from .precision import NATIVE_BF16_FLAGS, cpu_info, dtype_label, resolve_dtype
+    from .threads import choose_threads, free_cores
 
     cpu = cpu_info()
     flags = ", ".join(cpu.bf16_flags) or f"none of {', '.join(NATIVE_BF16_FLAGS)}"
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    cores = free_cores()
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
     lines = [f"cpu {cpu.model}: torch capability {cpu.torch_capability}, bf16 flags {flags}, "
              f"native bf16 {'yes' if cpu.native_bf16 else 'no'}",
              f"cores available {cores}, load average {load} (1, 5, 15 min)",
+             f"torch threads a command takes without --threads: {choose_threads()[1]}",
              f"--dtype auto on cpu: {dtype_label(resolve_dtype('auto'))}"]
     if torch.cuda.is_available():
         lines.append(f"--dtype auto on cuda ({torch.cuda.get_device_name()}): "

@@ -24,6 +24,7 @@ import rerun as rr
 from tqdm import tqdm
 
 from core_model.attention import word_to_regions
+from core_model.scene import Scene
 from core_model.scorer import Scorer, ScoreResult
 from core_model.tokenizer import Encoding
 from viewer.render import colours, heatmap
@@ -89,11 +90,12 @@ def write_recording(path: str | Path, scorer: Scorer, cases: Iterable[Case], *, 
     if properties:
         rec.send_property("tdu", rr.AnyValues(**{k: str(v) for k, v in properties.items()}))
     mismatched, count = [], 0
+    cache = SceneCache(scorer, budget)
     try:
         for step, case in enumerate(tqdm(cases, total=total, desc="recording", unit="sample",
                                          disable=not progress)):
             label = labels.get(key(case.prediction)) if labels is not None else None
-            if not log_case(rec, step, scorer, case, label, budget):
+            if not log_case(rec, step, cache, case, label):
                 mismatched.append(case.prediction["id"])
             count += 1
         rec.flush()
@@ -107,15 +109,35 @@ def write_recording(path: str | Path, scorer: Scorer, cases: Iterable[Case], *, 
                          mismatched)
 
 
-def log_case(rec: rr.RecordingStream, step: int, scorer: Scorer, case: Case,
-             label: Label | None, budget: Budget) -> bool:
+class SceneCache:
+    """What the samples of one image share: its prepared regions and JPEG, and the scores of
+    each of its instructions. `cases` yields an image's samples in a run, and the samples of
+    one (image, instruction) differ only in the candidate, so one scoring serves them all."""
+
+    def __init__(self, scorer: Scorer, budget: Budget):
+        self.scorer, self.budget = scorer, budget
+        self.image_file: str | None = None
+
+    def enter(self, image_file: str, scene: Scene) -> None:
+        if image_file != self.image_file:
+            self.image_file, self.results = image_file, {}
+            self.jpeg, self.scale = encode_scene_image(scene.image, self.budget)
+            self.prepared = self.scorer.prepare(scene)
+
+    def score(self, instruction: str) -> ScoreResult:
+        if instruction not in self.results:
+            self.results[instruction] = self.scorer.score(self.prepared, instruction)
+        return self.results[instruction]
+
+
+def log_case(rec: rr.RecordingStream, step: int, cache: SceneCache, case: Case,
+             label: Label | None) -> bool:
     """One sample step. Returns False when the scene's p for the candidate differs from the
     prediction's (e.g. the checkpoint changed since `tdu eval`)."""
     pred, scene = case.prediction, case.scene
     cand = int(pred["cand_idx"])
-    with_attention = scorer.config.architecture == "td-uniter"
-    result = scorer.score(scorer.prepare(scene), pred["instruction"],
-                          attention=[cand] if with_attention else False)
+    cache.enter(pred["image_file"], scene)
+    result = cache.score(pred["instruction"])
     probs = result.probs
     p = float(probs[cand])
     failure = pred["outcome"] in FAILURES
@@ -123,7 +145,7 @@ def log_case(rec: rr.RecordingStream, step: int, scorer: Scorer, case: Case,
                    if failure else [])
 
     rec.set_time(bp.TIMELINE, sequence=step)
-    log_scene(rec, scene.image, scene.boxes, probs, pred, budget)
+    log_scene(rec, cache, scene.boxes, probs, pred)
     rec.log(bp.INFO, rr.AnyValues(
         sample_id=pred["id"], image_file=pred["image_file"], cand_idx=cand,
         label=int(pred["label"]), outcome=pred["outcome"], p_eval=float(pred["p"]),
@@ -136,13 +158,13 @@ def log_case(rec: rr.RecordingStream, step: int, scorer: Scorer, case: Case,
     rec.log(bp.SCORES, rr.BarChart(probs.astype(np.float32)))
     rec.log(bp.P, rr.Scalars(p))
     rec.log(bp.LABEL, rr.Scalars(float(pred["label"])))
-    if with_attention:
+    if cache.scorer.config.architecture == "td-uniter":
         log_attention(rec, result, cand)
     return abs(p - float(pred["p"])) <= P_MISMATCH
 
 
-def log_scene(rec: rr.RecordingStream, image: np.ndarray, boxes: np.ndarray, probs: np.ndarray,
-              pred: dict, budget: Budget) -> None:
+def encode_scene_image(image: np.ndarray, budget: Budget) -> tuple[bytes, float]:
+    """The JPEG a step shows (at most `budget.max_side` px) and its scale to the scene's pixels."""
     h, w = image.shape[:2]
     scale = min(1.0, budget.max_side / max(h, w))
     if scale < 1.0:
@@ -152,9 +174,14 @@ def log_scene(rec: rr.RecordingStream, image: np.ndarray, boxes: np.ndarray, pro
                             [cv2.IMWRITE_JPEG_QUALITY, budget.jpeg_quality])
     if not ok:
         raise RuntimeError("OpenCV could not JPEG-encode the image")
-    rec.log(bp.IMAGE, rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
+    return jpeg.tobytes(), scale
+
+
+def log_scene(rec: rr.RecordingStream, cache: SceneCache, boxes: np.ndarray, probs: np.ndarray,
+              pred: dict) -> None:
+    rec.log(bp.IMAGE, rr.EncodedImage(contents=cache.jpeg, media_type="image/jpeg"))
     # the image's pixels -> the scene's (original) pixels, logged every step: images differ
-    rec.log(bp.IMAGE, rr.Transform3D(scale=[1 / scale, 1 / scale, 1.0]))
+    rec.log(bp.IMAGE, rr.Transform3D(scale=[1 / cache.scale, 1 / cache.scale, 1.0]))
     rec.log(bp.REGIONS, rr.Boxes2D(
         array=boxes, array_format=rr.Box2DFormat.XYXY, colors=colours(probs),
         labels=[f"r{k} {q:.2f}" for k, q in enumerate(probs)], show_labels=False, radii=THIN,

@@ -20,11 +20,12 @@ import viser._messages
 from core_model import Scene, Scorer
 from core_model.boxes import BoxError
 from core_model.scene import SceneError, decode_image
+from core_model.threads import idle_cores
 from core_model.tokenizer import TokenizerError
 
 from .access import ConnectionGuard, new_token
 from .regions import propose_regions
-from .scheduler import ScoringQueue, free_cores
+from .scheduler import ScoringQueue
 from .state import Session
 from .views import AttentionPanel, CandidateTable, ImageView, InstructionBox, esc, text_html
 
@@ -311,8 +312,8 @@ class ViewerApp(PageApp):
                  port: int = 8080, require_token: bool = True, workers: int | None = None):
         self.scorer, self.start_scene = scorer, start
         scorer.prepare(start.scene)   # a scene this model cannot read fails now, not per tab
-        # one worker per free core, each forward on one torch thread (viewer/cli.py)
-        self.scoring = ScoringQueue(workers or free_cores())
+        # one worker per idle core, each forward on one torch thread (viewer/cli.py)
+        self.scoring = ScoringQueue(workers or idle_cores())
         try:
             super().__init__(self._page, host, port, require_token)
         except BaseException:

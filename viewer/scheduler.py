@@ -8,19 +8,10 @@ never run two at a time.
 
 from __future__ import annotations
 
-import os
 import threading
 import traceback
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
-
-
-def free_cores() -> int:
-    """Cores this process may run on (its affinity, not the machine's count)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # macOS and Windows have no affinity call
-        return max(1, os.cpu_count() or 1)
 
 
 class ScoringQueue:
