@@ -204,12 +204,14 @@ class SelfAttention(nn.Module):
         self.attention_dropout = nn.Dropout(config.attention_dropout)
 
     def forward(self, x: torch.Tensor, key_mask: torch.Tensor, bias: torch.Tensor | None = None,
-                query: int | None = None, shared_except: int | None = None
-                ) -> tuple[torch.Tensor, torch.Tensor]:
+                query: int | None = None, shared_except: int | None = None,
+                maps_of: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """`query`: attend from that position alone (keys and values from all), [B, 1, H].
         `shared_except`: the sequences equal the first but at that position, so the others are
-        projected once for all."""
+        projected once for all. `maps_of`: return the whole maps of these sequences only (with
+        `query`, their other rows are computed for the maps alone)."""
         b, length, h = x.shape
+        full_bias = bias
         if shared_except is not None:
             t = shared_except
             once, own = self.qkv(x[:1]), self.qkv(x[:, t:t + 1])
@@ -225,15 +227,28 @@ class SelfAttention(nn.Module):
             k, v = F.linear(x, w_kv, b_kv).split(h, dim=2)
         if query is not None and bias is not None:
             bias = bias[:, :, query:query + 1]
-        q, k, v = (t.view(b, t.shape[1], self.num_heads, h // self.num_heads).transpose(1, 2)
-                   for t in (q, k, v))
-        scores = (q @ k.transpose(-2, -1)) / math.sqrt(h // self.num_heads)
+        q, k, v = (self._heads(t) for t in (q, k, v))
+        probs = self._probs(q, k, key_mask, bias)
+        y = (self.attention_dropout(probs) @ v).transpose(1, 2).reshape(b, q.shape[2], h)
+        if maps_of is not None:
+            if query is None:
+                probs = probs[maps_of]
+            else:
+                rows = self._heads(F.linear(x[maps_of], self.qkv.weight[:h], self.qkv.bias[:h]))
+                probs = self._probs(rows, k[maps_of], key_mask[maps_of],
+                                    None if full_bias is None else full_bias[maps_of])
+        return self.out(y), probs
+
+    def _heads(self, t: torch.Tensor) -> torch.Tensor:
+        """[B, L, H] -> [B, heads, L, H / heads]."""
+        return t.view(t.shape[0], t.shape[1], self.num_heads, -1).transpose(1, 2)
+
+    def _probs(self, q: torch.Tensor, k: torch.Tensor, key_mask: torch.Tensor,
+               bias: torch.Tensor | None) -> torch.Tensor:
+        scores = (q @ k.transpose(-2, -1)) / math.sqrt(q.shape[-1])
         if bias is not None:
             scores = scores + bias.to(scores.dtype)
-        scores = scores.masked_fill(~key_mask[:, None, None, :], float("-inf"))
-        probs = scores.softmax(dim=-1)
-        y = (self.attention_dropout(probs) @ v).transpose(1, 2).reshape(b, q.shape[2], h)
-        return self.out(y), probs
+        return scores.masked_fill(~key_mask[:, None, None, :], float("-inf")).softmax(dim=-1)
 
 
 class TransformerLayer(nn.Module):
@@ -250,9 +265,9 @@ class TransformerLayer(nn.Module):
         self.dropout = nn.Dropout(config.dropout)
 
     def forward(self, x: torch.Tensor, key_mask: torch.Tensor, bias: torch.Tensor | None = None,
-                query: int | None = None, shared_except: int | None = None
-                ) -> tuple[torch.Tensor, torch.Tensor]:
-        a, probs = self.attention(x, key_mask, bias, query, shared_except)
+                query: int | None = None, shared_except: int | None = None,
+                maps_of: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        a, probs = self.attention(x, key_mask, bias, query, shared_except, maps_of)
         if query is not None:
             x = x[:, query:query + 1]
         x = self.attention_norm(x + self.dropout(a))
@@ -325,11 +340,13 @@ class TargetDependentUniter(nn.Module):
         return x, torch.cat([batch.text_mask, ones, batch.context_mask], dim=1)
 
     def encode(self, batch: Batch, features: torch.Tensor | None = None,
-               output_attentions: bool = False, only: int | None = None
+               output_attentions: bool = False, only: int | None = None,
+               maps_of: torch.Tensor | None = None
                ) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, ...] | None]:
         """Final hidden states [B, L, H], key mask [B, L], per-layer attention (on request).
         `only`: the last layer computes that position alone, [B, 1, H]: exact for a head that
-        reads one token, and it skips most of the last layer's work."""
+        reads one token, and it skips most of the last layer's work. `maps_of`: the attention
+        returned is of these sequences only, [len, heads, L, L] per layer."""
         x, key_mask = self.embed(batch, features)
         biases = [None] * len(self.layers)
         if self.geometry_bias is not None:
@@ -344,10 +361,10 @@ class TargetDependentUniter(nn.Module):
                   and not self.training else None)   # dropout would make the rows differ
         for i, (layer, bias) in enumerate(zip(self.layers, biases, strict=True)):
             x, probs = layer(x, key_mask, bias, only if i == last else None,
-                             shared if i == 0 else None)
-            if output_attentions:
+                             shared if i == 0 else None, maps_of)
+            if output_attentions or maps_of is not None:
                 attentions.append(probs)
-        return x, key_mask, tuple(attentions) if output_attentions else None
+        return x, key_mask, tuple(attentions) if attentions else None
 
     def head_token(self, text_len: int) -> int:
         """The position the head reads: [CLS], or the target token right after the text."""
@@ -359,13 +376,17 @@ class TargetDependentUniter(nn.Module):
         return self.classifier(torch.tanh(self.pooler(hidden[:, self.head_token(text_len)])))
 
     def forward(self, batch: Batch, output_attentions: bool = False,
-                output_hidden: bool = False) -> ModelOutput:
+                output_hidden: bool = False, maps_of: torch.Tensor | None = None
+                ) -> ModelOutput:
+        """`maps_of`: sequences whose whole attention maps to return while every sequence keeps
+        the shortcuts (the viewer draws one candidate's maps of a scene it scores)."""
         text_len = batch.input_ids.shape[1]
         if output_attentions or output_hidden:
             x, key_mask, attentions = self.encode(batch, output_attentions=output_attentions)
             logits = self.head(x, text_len)
         else:   # only the head's token through the last layer
-            x, key_mask, attentions = self.encode(batch, only=self.head_token(text_len))
+            x, key_mask, attentions = self.encode(batch, only=self.head_token(text_len),
+                                                  maps_of=maps_of)
             logits = self.classifier(torch.tanh(self.pooler(x[:, 0])))
         loss = (F.cross_entropy(logits.float(), batch.labels)
                 if batch.labels is not None else None)

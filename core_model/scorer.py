@@ -150,13 +150,21 @@ class Scorer:
             raise ValueError(f"the attention maps of all {n} candidates would take "
                              f"{self._map_bytes(layout.length) * n / 2**30:.1f} GiB; ask for the "
                              f"candidates you need (attention=[k, ...])")
-        logits, maps = [], []
+        wanted = [] if isinstance(attention, bool) else sorted({int(k) for k in attention})
+        if any(not 0 <= k < n for k in wanted):
+            raise IndexError(f"attention asked for candidates {wanted}; the scene has {n}")
+        logits, full, maps = [], [], {}
         for start in range(0, n, chunk):
-            out = self._forward(prepared, encoding, range(start, min(n, start + chunk)),
-                                attention is True)
+            rows = range(start, min(n, start + chunk))
+            here = [k for k in wanted if k in rows]   # their maps come from this same pass
+            out = self._forward(prepared, encoding, rows, attention is True,
+                                torch.tensor([k - start for k in here]) if here else None)
             logits.append(out.logits.float())
             if attention is True:
-                maps.append(torch.stack(out.attentions, dim=1).float())
+                full.append(torch.stack(out.attentions, dim=1).float())
+            elif here:
+                maps.update(zip(here, torch.stack(out.attentions, dim=1).float().numpy(),
+                                strict=True))
         logit = torch.cat(logits)
 
         def compute_maps(candidates: list[int]) -> dict[int, np.ndarray]:
@@ -165,21 +173,19 @@ class Scorer:
             stacked = torch.stack(out.attentions, dim=1).float().numpy()
             return dict(zip(candidates, stacked, strict=True))
 
-        wanted = [] if isinstance(attention, bool) else sorted({int(k) for k in attention})
-        if any(not 0 <= k < n for k in wanted):
-            raise IndexError(f"attention asked for candidates {wanted}; the scene has {n}")
         return ScoreResult(
             instruction=encoding.text, encoding=encoding,
             probs=logit.softmax(-1)[:, 1].numpy(), logits=logit.numpy(),
             labels=position_labels(encoding, n), layout=layout,
-            attention=torch.cat(maps).numpy() if attention is True else None,
-            maps=compute_maps(wanted) if wanted else {},
+            attention=torch.cat(full).numpy() if attention is True else None, maps=maps,
             compute_maps=compute_maps if self.config.architecture == "td-uniter" else None)
 
     def _forward(self, prepared: PreparedScene, encoding: Encoding, candidates,
-                 attention: bool):
+                 attention: bool, maps_of: torch.Tensor | None = None):
         batch = scene_batch(encoding.ids, prepared.regions, prepared.region_loc, candidates,
                             regions_encoded=True)
+        if maps_of is not None:
+            return self.model(batch, maps_of=maps_of)
         return self.model(batch, output_attentions=attention)
 
     def chunk_size(self, length: int) -> int:

@@ -342,3 +342,22 @@ def test_a_scenes_shared_first_layer_projections_are_exact(overrides, tokenizer)
             for x, y in zip(a.attentions or (), b.attentions or (), strict=True):
                 torch.testing.assert_close(x, y, atol=1e-6, rtol=0)
     assert len(set(np.round(a.probs.numpy(), 5))) > 1
+
+
+@pytest.mark.parametrize("overrides", [dict(num_layers=2), dict(num_layers=1),
+                                       dict(num_layers=3, geometry_bias=True,
+                                            head_source="target")])
+def test_maps_of_some_candidates_come_from_the_scoring_pass_exactly(overrides, tokenizer):
+    torch.manual_seed(0)
+    model = TargetDependentUniter(make_config("tiny", **overrides)).eval()
+    if model.geometry_bias is not None:
+        torch.nn.init.normal_(model.geometry_bias.mlp[-1].weight, std=0.5)
+    scorer = Scorer(model, tokenizer, max_batch=4)           # candidates 2 and 5 in two chunks
+    scene = random_scene(7, model.config.feature_dim)
+    some = scorer.score(scene, "grab the red bottle", attention=[5, 2])
+    every = scorer.score(scene, "grab the red bottle", attention=True)
+    np.testing.assert_allclose(some.probs, every.probs, atol=1e-6)
+    assert sorted(some.maps) == [2, 5]
+    for k in (2, 5):
+        np.testing.assert_allclose(some.maps[k], every.attention[k], atol=1e-6)
+    np.testing.assert_allclose(some.attention_of(3), every.attention[3], atol=1e-6)
