@@ -7,6 +7,7 @@ took 20x longer when both threads fought another job for two cores (docs/benchma
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 
 def free_cores() -> int:
@@ -17,14 +18,26 @@ def free_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def busy_cores() -> int:
+    """Cores other jobs hold: the 1-minute load average, but no more than the tasks runnable
+    right now besides this one (/proc/loadavg), since the average still counts, for a minute,
+    a job that has just ended."""
+    load = os.getloadavg()[0]
+    try:
+        runnable = int(Path("/proc/loadavg").read_text().split()[3].split("/")[0]) - 1
+    except (OSError, IndexError, ValueError):
+        runnable = round(load)
+    return max(0, min(round(load), runnable))
+
+
 def idle_cores() -> int:
-    """Available cores minus those other jobs keep busy (the 1-minute load average, read
-    before this process does any work), at least one."""
-    return max(1, free_cores() - round(os.getloadavg()[0]))
+    """Available cores minus those other jobs keep busy, at least one."""
+    return max(1, free_cores() - busy_cores())
 
 
 def choose_threads() -> tuple[int, str]:
     """(threads, why) for a command that did not get --threads."""
-    cores, load = free_cores(), os.getloadavg()[0]
-    threads = idle_cores()
-    return threads, f"{threads} of {cores} available cores (load average {load:.2f})"
+    cores, busy = free_cores(), busy_cores()
+    threads = max(1, cores - busy)
+    return threads, (f"{threads} of {cores} available cores ({busy} busy with other jobs; "
+                     f"load average {os.getloadavg()[0]:.2f})")

@@ -124,9 +124,12 @@ class SceneCache:
             self.jpeg, self.scale = encode_scene_image(scene.image, self.budget)
             self.prepared = self.scorer.prepare(scene)
 
-    def score(self, instruction: str) -> ScoreResult:
+    def score(self, instruction: str, candidate: int) -> ScoreResult:
+        """The instruction's scores; the first candidate's maps come from the same pass."""
         if instruction not in self.results:
-            self.results[instruction] = self.scorer.score(self.prepared, instruction)
+            maps = [candidate] if self.scorer.config.architecture == "td-uniter" else False
+            self.results[instruction] = self.scorer.score(self.prepared, instruction,
+                                                          attention=maps)
         return self.results[instruction]
 
 
@@ -137,7 +140,7 @@ def log_case(rec: rr.RecordingStream, step: int, cache: SceneCache, case: Case,
     pred, scene = case.prediction, case.scene
     cand = int(pred["cand_idx"])
     cache.enter(pred["image_file"], scene)
-    result = cache.score(pred["instruction"])
+    result = cache.score(pred["instruction"], cand)
     probs = result.probs
     p = float(probs[cand])
     failure = pred["outcome"] in FAILURES
@@ -208,7 +211,7 @@ def log_attention(rec: rr.RecordingStream, result: ScoreResult, cand: int) -> No
         picture = heatmap(word_to_regions(attn, layout, layer, "mean"), rows, cols,
                           highlight=cand)
         _, png = cv2.imencode(".png", cv2.cvtColor(picture, cv2.COLOR_RGB2BGR),
-                              [cv2.IMWRITE_PNG_COMPRESSION, 9])   # 1/5 of the default size
+                              [cv2.IMWRITE_PNG_COMPRESSION, 6])   # 9: 1 KB less, 2.5x slower
         rec.log(entity, rr.EncodedImage(contents=png.tobytes(), media_type="image/png"))
 
 
