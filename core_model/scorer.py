@@ -44,8 +44,8 @@ class ScoreResult:
                                                                               repr=False)
 
     def attention_of(self, candidate: int) -> np.ndarray:
-        """One candidate's maps [layers, heads, L, L], computed on first request (one sequence
-        through the model) when the scoring pass did not keep them."""
+        """One candidate's maps [layers, heads, L, L], computed on first request (its sequence
+        once more through the model) when the scoring pass did not keep them."""
         if self.attention is not None:
             return self.attention[candidate]
         if candidate not in self.maps:
@@ -169,7 +169,8 @@ class Scorer:
 
         def compute_maps(candidates: list[int]) -> dict[int, np.ndarray]:
             with torch.inference_mode():
-                out = self._forward(prepared, encoding, candidates, True)
+                out = self._forward(prepared, encoding, candidates, False,
+                                    torch.arange(len(candidates)))
             stacked = torch.stack(out.attentions, dim=1).float().numpy()
             return dict(zip(candidates, stacked, strict=True))
 
