@@ -77,7 +77,6 @@ def resolve_dtype(name: str, device: str | torch.device = "cpu") -> torch.dtype:
     return getattr(torch, name)
 
 
-
 def dtype_label(dtype: torch.dtype) -> str:
     """float32, bfloat16: as --dtype spells it."""
     return str(dtype).removeprefix("torch.")

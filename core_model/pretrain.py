@@ -134,7 +134,6 @@ class PretrainCorpus:
         self.random_ids = tokenizer.random_id_range()
 
 
-
 def soft_labels(record, boxes: np.ndarray, classes: tuple[str, ...], value) -> np.ndarray:
     """[K, classes]: each region's IoU with each annotated object, summed per class (`value`
     reads an object's class), the rest on class 0 (background / none)."""

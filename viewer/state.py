@@ -70,7 +70,9 @@ class Session:
 
     def __init__(self, scorer: Scorer, scoring_lock: threading.Lock | None = None):
         self.scorer = scorer
-        self.scoring_lock = scoring_lock or threading.Lock()  # shared: one forward at a time
+        # dataset mode passes one lock for all tabs; interactive pages are serialised by the
+        # app's ScoringQueue instead (viewer/scheduler.py)
+        self.scoring_lock = scoring_lock or threading.Lock()
         self.loaded: LoadedScene | None = None
         self.result: ScoreResult | None = None
         self.instruction = ""
