@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from core_model.backbone import VisionBackbone, pool_boxes
-from core_model.proposals import propose_regions
-from core_model.scene import load_image
+from core_model.data.proposals import propose_regions
+from core_model.data.scene import load_image
+from core_model.model.backbone import VisionBackbone, pool_boxes
 
 SCENE = Path(__file__).resolve().parents[1] / "viewer" / "assets" / "example_scene.png"
 

@@ -19,9 +19,9 @@ from pathlib import Path
 import torch
 
 from core_model import InstructionTokenizer, make_config
-from core_model.architectures import build_model
-from core_model.dataset import MLUFIDataset, training_order
-from core_model.train import TrainConfig, make_optimizer, set_region_encoder_frozen
+from core_model.data.dataset import MLUFIDataset, training_order
+from core_model.model.architectures import build_model
+from core_model.training.train import TrainConfig, make_optimizer, set_region_encoder_frozen
 
 WARMUP, TIMED_STEPS = 2, 10
 
@@ -39,7 +39,7 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     if not (args.data / "synth.json").is_file():
-        from core_model.synth import generate
+        from core_model.data.synth import generate
         generate("tabletop", args.data, args.images, seed=0, progress=False)
     cfg = make_config("demo")
     tok = InstructionTokenizer()

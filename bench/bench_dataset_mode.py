@@ -27,8 +27,8 @@ import torch
 import viser
 
 from core_model import InstructionTokenizer, Scorer, TargetDependentUniter, make_config
-from core_model.checkpoint import save_checkpoint
-from core_model.synth import generate
+from core_model.data.synth import generate
+from core_model.model.checkpoint import save_checkpoint
 from recordings.labels import LabelStore
 from viewer.dataset_mode import DatasetPage
 from viewer.labelling import Labeller

@@ -13,7 +13,7 @@ their candidates: a logistic additive model (one piecewise-linear curve per feat
 the feature's quantiles) that tells boxes with IoU >= 0.5 to some object from the rest. Each
 object counts once however many candidates cover it (its candidates share a weight), so small
 objects with few candidates are not outvoted by big ones. It prints `RANKING_BIAS` and
-`RANKING` to paste into core_model/proposals.py. Keep the seeds apart from the ones reported
+`RANKING` to paste into core_model/data/proposals.py. Keep the seeds apart from the ones reported
 (--seed, 11 by default) and tested (3, tests/test_proposals.py); the shipped ranking is the
 output of `--fit 5,7,13`.
 """
@@ -28,17 +28,17 @@ from pathlib import Path
 
 import numpy as np
 
-from core_model.boxes import iou_matrix
-from core_model.pfnpic import ImageRecord, load_split
-from core_model.proposals import (
+from core_model.data.boxes import iou_matrix
+from core_model.data.pfnpic import ImageRecord, load_split
+from core_model.data.proposals import (
     FEATURES,
     candidate_features,
     propose_regions,
     recall,
     simulate_detections,
 )
-from core_model.samples import stable_seed
-from core_model.scene import load_image
+from core_model.data.samples import stable_seed
+from core_model.data.scene import load_image
 
 ROOT = Path(__file__).resolve().parents[1]
 CAPS = (10, 20, 30, 40, 60, 80, 100)
@@ -95,7 +95,7 @@ def simulator_report(name: str, records: list[ImageRecord], seed: int) -> None:
 
 def fit_ranking(seeds: list[int], images: int) -> None:
     """Fit the proposer's ranking on generated scenes and print it (see the module doc)."""
-    from core_model.synth import generate
+    from core_model.data.synth import generate
     features, labels, weights = [], [], []
     for seed in seeds:
         with tempfile.TemporaryDirectory() as tmp:
@@ -185,7 +185,7 @@ def main() -> None:
         print(f"real photo {real['image']} not found: skipped")
 
     if args.synth_images:
-        from core_model.synth import generate
+        from core_model.data.synth import generate
         with tempfile.TemporaryDirectory() as tmp:
             generate("tabletop", Path(tmp), images=args.synth_images, seed=args.seed,
                      progress=False)

@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from core_model.checkpoint import save_checkpoint
-from core_model.config import make_config
-from core_model.paths import BUNDLED_DEMO
-from core_model.scorer import Scorer
-from core_model.tokenizer import InstructionTokenizer
+from core_model.model.checkpoint import save_checkpoint
+from core_model.model.config import make_config
+from core_model.model.paths import BUNDLED_DEMO
+from core_model.model.tokenizer import InstructionTokenizer
+from core_model.scoring.scorer import Scorer
 from recordings.record import Budget, write_recording
 from recordings.source import cases, compute_predictions, open_split
 
@@ -32,7 +32,7 @@ from recordings.source import cases, compute_predictions, open_split
 def demo_checkpoint(folder: Path) -> tuple[Path, str]:
     if (BUNDLED_DEMO / "config.json").is_file():
         return BUNDLED_DEMO, "shipped demo checkpoint"
-    from core_model.architectures import build_model
+    from core_model.model.architectures import build_model
     torch.manual_seed(0)
     save_checkpoint(folder, build_model(make_config("demo")), InstructionTokenizer())
     return folder, "demo config, random weights (no shipped demo checkpoint yet)"

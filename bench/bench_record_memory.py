@@ -3,7 +3,7 @@ accumulates per sample.
 
 Runs the real command (`--only all`, shipped demo model) once per sample count, each in its own
 process, and reads the process's peak RSS from wait4(); also the throughput. `--glibc-default`
-adds the same runs with glibc's default malloc policy (core_model/allocator.py switched off).
+adds the same runs with glibc's default malloc policy (core_model/runtime/allocator.py switched off).
 
     tdu synth --domain tabletop --out /tmp/bench-synth --images 60 --seed 0 \
         --split-fractions 0,0,1 --quiet
@@ -20,10 +20,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from core_model.paths import BUNDLED_DEMO
+from core_model.model.paths import BUNDLED_DEMO
 
 TDU = "import sys; from core_model.cli import main; sys.exit(main(sys.argv[1:]))"
-TDU_GLIBC_DEFAULT = "import core_model.allocator as a; a.return_freed_memory = lambda: False; " + TDU
+TDU_GLIBC_DEFAULT = "import core_model.runtime.allocator as a; a.return_freed_memory = lambda: False; " + TDU
 
 
 def record(data: Path, samples: int, out: Path, glibc_default: bool) -> tuple[float, float]:

@@ -23,8 +23,8 @@ import numpy as np
 import torch
 
 from core_model import InstructionTokenizer, Scene, Scorer, TargetDependentUniter, make_config
-from core_model.batching import scene_batch
-from core_model.scene import load_image
+from core_model.data.scene import load_image
+from core_model.model.batching import scene_batch
 from viewer.regions import EXAMPLE_IMAGE, EXAMPLE_REGIONS, load_regions
 
 TEXT = "please grab the small red bottle standing between the two blue cans in the upper left box"
@@ -128,7 +128,7 @@ def bench(name: str, scorer: Scorer, scene: Scene, rounds: int) -> None:
 
 def int8_agreement(scorer: Scorer, data: Path, limit: int = 30) -> None:
     """How often int8 picks the same best box as fp32, over (image, instruction) scenes."""
-    from core_model.pfnpic import load_split
+    from core_model.data.pfnpic import load_split
     int8 = int8_scorer(scorer)
     same = total = 0
     for record in load_split(data, "test").records[:limit]:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from core_model.scorer import Scorer
+from core_model.scoring.scorer import Scorer
 from recordings.agreement import measure
 from recordings.labels import LabelKey, LabelStore
 from recordings.source import compute_predictions, load_predictions, open_split, select

@@ -24,8 +24,8 @@ from pathlib import Path
 
 import cv2
 
-from core_model.synth import generate
-from core_model.synth.dataset import PNG_FLAGS, _grammar, image_rng
+from core_model.data.synth import generate
+from core_model.data.synth.dataset import PNG_FLAGS, _grammar, image_rng
 
 TITLE = "## Synthetic scenes (`tdu synth`)"
 
@@ -33,7 +33,7 @@ TITLE = "## Synthetic scenes (`tdu synth`)"
 def stages(domain: str, images: int) -> dict[str, tuple[float, float]]:
     """Mean (wall, thread CPU) ms per image spent in each stage of one process. Thread CPU
     is the work itself; other jobs on a shared machine inflate only the wall time."""
-    from core_model.synth import room, tabletop
+    from core_model.data.synth import room, tabletop
     render = (tabletop if domain == "tabletop" else room).render
     grammar = _grammar()
     total = {"render": [0.0, 0.0], "grammar": [0.0, 0.0], "png": [0.0, 0.0]}

@@ -9,7 +9,7 @@ random-weight model and its own optimizer:
                `model(batch, output_hidden=True)`), cross-entropy, backward,
                `torch.optim.AdamW(fused=True)` step, fp32, batches as `training_order` cut them
                before bucketing
-  tdu train    `core_model.train.train_step` with `TrainConfig()`'s defaults: --dtype auto,
+  tdu train    `core_model.training.train.train_step` with `TrainConfig()`'s defaults: --dtype auto,
                gradient clipping, bucketed batches (bucket_pool 16)
   no buckets   the same step on the reference's batches
   bf16         the same with bf16 autocast, only where the CPU has native bf16
@@ -34,12 +34,12 @@ import torch
 import torch.nn.functional as F
 
 from core_model import InstructionTokenizer, make_config
-from core_model.architectures import build_model
-from core_model.dataset import MLUFIDataset, detect_regions, training_order
-from core_model.npz_features import feature_path, write_region_features
-from core_model.pfnpic import load_split
-from core_model.precision import autocast, cpu_info, dtype_label, resolve_dtype
-from core_model.train import (
+from core_model.data.dataset import MLUFIDataset, detect_regions, training_order
+from core_model.data.npz_features import feature_path, write_region_features
+from core_model.data.pfnpic import load_split
+from core_model.model.architectures import build_model
+from core_model.runtime.precision import autocast, cpu_info, dtype_label, resolve_dtype
+from core_model.training.train import (
     TrainConfig,
     learning_rate,
     make_optimizer,
@@ -52,7 +52,7 @@ from core_model.train import (
 def make_data(root: Path, images: int) -> Path:
     """A tabletop folder and, beside it, random 2048-d features on the simulated detections."""
     if not (root / "synth.json").is_file():
-        from core_model.synth import generate
+        from core_model.data.synth import generate
         generate("tabletop", root, images, seed=0, progress=False)
     features = root.with_name(root.name + "-features")
     if not features.is_dir():

@@ -21,7 +21,7 @@ import torch
 import viser
 
 from core_model import InstructionTokenizer, Scene, Scorer, TargetDependentUniter, make_config
-from core_model.scene import load_image
+from core_model.data.scene import load_image
 from viewer.app import InteractivePage, StartScene
 from viewer.regions import EXAMPLE_IMAGE, EXAMPLE_REGIONS, load_regions
 

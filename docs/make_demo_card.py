@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from core_model.checkpoint import load_checkpoint, read_meta
-from core_model.dataset import MLUFIDataset
-from core_model.evaluate import accuracy_by_kind, confusion, predict
-from core_model.paths import BUNDLED_DEMO
+from core_model.data.dataset import MLUFIDataset
+from core_model.model.checkpoint import load_checkpoint, read_meta
+from core_model.model.paths import BUNDLED_DEMO
+from core_model.scoring.evaluate import accuracy_by_kind, confusion, predict
 
 KEEP = ("config.json", "model.safetensors", "tokenizer")
 

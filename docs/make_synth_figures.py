@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from core_model.synth import make_image
+from core_model.data.synth import make_image
 
 OUT = Path(__file__).parent / "synth"
 SEED = 2024

@@ -16,11 +16,11 @@ import argparse
 import numpy as np
 import torch
 
-from core_model.checkpoint import load_checkpoint
-from core_model.dataset import MLUFIDataset, encode_all
-from core_model.evaluate import predict
-from core_model.model import TargetDependentUniter
-from core_model.synth.grammar import swap_place
+from core_model.data.dataset import MLUFIDataset, encode_all
+from core_model.data.synth.grammar import swap_place
+from core_model.model.checkpoint import load_checkpoint
+from core_model.model.model import TargetDependentUniter
+from core_model.scoring.evaluate import predict
 
 
 def main() -> None:

@@ -23,12 +23,17 @@ import time
 import numpy as np
 import torch
 
-from core_model.architectures import build_model
-from core_model.checkpoint import load_checkpoint
-from core_model.dataset import MLUFIDataset
-from core_model.evaluate import predict
-from core_model.text_init import apply_text_init
-from core_model.train import TrainConfig, make_optimizer, place_heads_for, set_region_encoder_frozen
+from core_model.data.dataset import MLUFIDataset
+from core_model.model.architectures import build_model
+from core_model.model.checkpoint import load_checkpoint
+from core_model.scoring.evaluate import predict
+from core_model.training.text_init import apply_text_init
+from core_model.training.train import (
+    TrainConfig,
+    make_optimizer,
+    place_heads_for,
+    set_region_encoder_frozen,
+)
 
 
 def swap_pairs(ds: MLUFIDataset) -> tuple[list[int], list[int]]:

@@ -8,7 +8,7 @@
 import argparse
 
 from core_model import Scorer
-from core_model.attention import word_to_regions
+from core_model.scoring.attention import word_to_regions
 from viewer.regions import scene_from_files
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

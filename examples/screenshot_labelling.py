@@ -23,11 +23,11 @@ import torch
 from playwright.sync_api import sync_playwright
 
 from core_model import InstructionTokenizer, Scorer, TargetDependentUniter, make_config
-from core_model.checkpoint import save_checkpoint
-from core_model.dataset import MLUFIDataset
-from core_model.evaluate import predict
-from core_model.paths import BUNDLED_DEMO, default_checkpoint
-from core_model.synth import generate
+from core_model.data.dataset import MLUFIDataset
+from core_model.data.synth import generate
+from core_model.model.checkpoint import save_checkpoint
+from core_model.model.paths import BUNDLED_DEMO, default_checkpoint
+from core_model.scoring.evaluate import predict
 from recordings.labels import LabelStore
 from viewer.dataset_mode import DatasetApp
 from viewer.samples import DataSource

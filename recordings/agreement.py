@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 from tqdm import tqdm
 
-from core_model.dataset import MLUFIDataset
-from core_model.scorer import Scorer
+from core_model.data.dataset import MLUFIDataset
+from core_model.scoring.scorer import Scorer
 
 from .labels import LabelKey, LabelStore
 from .source import cases, select

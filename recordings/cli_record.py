@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+HELP = "a Rerun recording of the failures on a split"
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", required=True, help="checkpoint folder (e.g. RUN/best)")
@@ -32,12 +34,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from core_model.backbone import BackboneError
-    from core_model.checkpoint import CheckpointError
-    from core_model.dataset import DataConfigError
-    from core_model.scene import SceneError
-    from core_model.scorer import Scorer
-    from core_model.tokenizer import TokenizerError
+    from core_model.data.dataset import DataConfigError
+    from core_model.data.scene import SceneError
+    from core_model.model.backbone import BackboneError
+    from core_model.model.checkpoint import CheckpointError
+    from core_model.model.tokenizer import TokenizerError
+    from core_model.scoring.scorer import Scorer
 
     from .labels import LabelKey, LabelStore, LabelStoreError
     from .record import Budget, write_recording

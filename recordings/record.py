@@ -23,10 +23,10 @@ import numpy as np
 import rerun as rr
 from tqdm import tqdm
 
-from core_model.attention import word_to_regions
-from core_model.scene import Scene
-from core_model.scorer import Scorer, ScoreResult
-from core_model.tokenizer import Encoding
+from core_model.data.scene import Scene
+from core_model.model.tokenizer import Encoding
+from core_model.scoring.attention import word_to_regions
+from core_model.scoring.scorer import Scorer, ScoreResult
 from viewer.render import colours, heatmap
 
 from . import blueprint as bp

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from core_model.dataset import MLUFIDataset, split_for_checkpoint
-from core_model.evaluate import predict, prediction_records, read_predictions
-from core_model.scene import Scene, load_image
-from core_model.scorer import Scorer
+from core_model.data.dataset import MLUFIDataset, split_for_checkpoint
+from core_model.data.scene import Scene, load_image
+from core_model.scoring.evaluate import predict, prediction_records, read_predictions
+from core_model.scoring.scorer import Scorer
 
 FAILURES = ("FP", "FN")
 

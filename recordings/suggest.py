@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core_model.boxes import iou_matrix
-from core_model.tokenizer import Encoding
+from core_model.data.boxes import iou_matrix
+from core_model.model.tokenizer import Encoding
 
 CATEGORIES = ("ER", "AE", "OOV", "IVI", "OCE")   # Table III's row order
 DESCRIPTIONS = {"ER": "Excessive region", "AE": "Ambiguous expression",

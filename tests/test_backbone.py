@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-from core_model.backbone import BackboneError, VisionBackbone, pool_boxes
-from core_model.checkpoint import CheckpointError, load_checkpoint
 from core_model.cli import main
-from core_model.npz_features import feature_path, read_region_features
-from core_model.scene import Scene
-from core_model.scorer import Scorer
+from core_model.data.npz_features import feature_path, read_region_features
+from core_model.data.scene import Scene
+from core_model.model.backbone import BackboneError, VisionBackbone, pool_boxes
+from core_model.model.checkpoint import CheckpointError, load_checkpoint
+from core_model.scoring.scorer import Scorer
 
 from .toydata import make_toy_dataset
 

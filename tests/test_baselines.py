@@ -8,9 +8,9 @@ import pytest
 import torch
 
 from core_model import Scorer
-from core_model.architectures import MTCM, LateFusion, build_model
-from core_model.checkpoint import load_checkpoint
-from core_model.train import train
+from core_model.model.architectures import MTCM, LateFusion, build_model
+from core_model.model.checkpoint import load_checkpoint
+from core_model.training.train import train
 
 from .conftest import random_scene
 from .test_train import micro_config, recipe
@@ -39,7 +39,7 @@ def test_baseline_trains_and_is_scored_by_tdu_eval(toy, tmp_path, architecture, 
 
 def test_late_fusion_never_lets_the_transformer_see_the_target(tokenizer):
     """Which region is the target changes the late branch only, never the transformer."""
-    from core_model.batching import scene_batch
+    from core_model.model.batching import scene_batch
     torch.manual_seed(0)
     model = build_model(micro_config(architecture="late-fusion")).eval()
     scorer = Scorer(model, tokenizer)

@@ -8,7 +8,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from core_model import Scorer, TargetDependentUniter, make_config
-from core_model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from core_model.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
 from .conftest import random_scene
 

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from core_model import Scorer
-from core_model.dataset import MLUFIDataset
-from core_model.evaluate import confusion, predict
-from core_model.paths import BUNDLED_DEMO
-from core_model.synth import generate
+from core_model.data.dataset import MLUFIDataset
+from core_model.data.synth import generate
+from core_model.model.paths import BUNDLED_DEMO
+from core_model.scoring.evaluate import confusion, predict
 
 pytestmark = pytest.mark.skipif(not (BUNDLED_DEMO / "config.json").is_file(),
                                 reason="the demo model is not shipped in this checkout")

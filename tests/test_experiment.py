@@ -8,14 +8,14 @@ from dataclasses import replace
 
 import pytest
 
-from core_model.experiment import METHODS, ExperimentConfig, run_table2
+from core_model.training.experiment import METHODS, ExperimentConfig, run_table2
 
 from .test_train import MICRO
 
 
 @pytest.mark.slow
 def test_table2_runs_every_method_and_writes_the_report(tmp_path, monkeypatch):
-    import core_model.experiment as experiment
+    import core_model.training.experiment as experiment
     real_make_config = experiment.make_config
     monkeypatch.setattr(experiment, "make_config",
                         lambda name, **kw: real_make_config(name, **{**MICRO, **kw}))

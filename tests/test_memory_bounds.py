@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from core_model.scene import MAX_REGIONS, Scene, SceneError, decode_image
+from core_model.data.scene import MAX_REGIONS, Scene, SceneError, decode_image
 
 
 def peak_rss_mb(code: str) -> dict:
@@ -57,7 +57,7 @@ def test_bombs_are_refused_before_decoding(make, side, tmp_path):
     with pytest.raises(SceneError, match=f"{side} x {side} pixels"):
         decode_image(path.read_bytes(), name="bomb")
     out = peak_rss_mb(f"""
-        from core_model.scene import SceneError, load_image
+        from core_model.data.scene import SceneError, load_image
         try:
             load_image({str(path)!r})
             out = {{"refused": False}}
@@ -86,7 +86,7 @@ def test_the_largest_scene_scores_in_bounded_memory():
     out = peak_rss_mb("""
         import numpy as np, torch
         from core_model import Scene, Scorer
-        from core_model.scene import MAX_REGIONS, load_image
+        from core_model.data.scene import MAX_REGIONS, load_image
         from viewer.regions import EXAMPLE_IMAGE
         torch.set_num_threads(1)
         scorer = Scorer.default()

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from core_model import Batch, Scorer, TargetDependentUniter, make_config
-from core_model.batching import pad_ids, pad_index, scene_batch
+from core_model.model.batching import pad_ids, pad_index, scene_batch
 
 from .conftest import random_scene
 
@@ -190,7 +190,7 @@ def test_location_bands_make_attention_see_offsets():
     """With the centre's sines, the location code of two boxes has a dot product that depends
     on their offset alone (cos w(x_i - x_j) summed), so shifting both leaves it unchanged;
     the 7-d box alone cannot do that."""
-    from core_model.model import location_encoding
+    from core_model.model.model import location_encoding
 
     def box(x, y):
         return torch.tensor([[x, y, x + 0.1, y + 0.1, 0.1, 0.1, 0.01]], dtype=torch.float64)
@@ -225,7 +225,7 @@ def geometry_model(scale: float = 0.0) -> TargetDependentUniter:
 
 def test_geometry_bias_starts_at_zero_and_keeps_the_invariances():
     """A fresh bias adds nothing; a trained one still ignores padding and context order."""
-    from core_model.model import relative_geometry
+    from core_model.model.model import relative_geometry
     model = geometry_model()
     plain = TargetDependentUniter(make_config("tiny")).eval()
     plain.load_state_dict({k: v for k, v in model.state_dict().items()
@@ -278,7 +278,7 @@ def test_text_side_starts_from_minilm(tokenizer):
     layers are MiniLM's first two, and colour words start close to each other."""
     from safetensors.torch import load_file
 
-    from core_model.text_init import TextInitError, apply_text_init, source_folder
+    from core_model.training.text_init import TextInitError, apply_text_init, source_folder
     model = TargetDependentUniter(make_config("demo", hidden_size=384, num_heads=12,
                                               intermediate_size=1536))
     copied = apply_text_init(model, tokenizer)

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core_model.npz_features import (
+from core_model.data.npz_features import (
     FeatureFileError,
     feature_path,
     num_bb,

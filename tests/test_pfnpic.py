@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from core_model.cli import main as tdu_main
-from core_model.pfnpic import DatasetError, holdout_images, load_split, read_annotations
+from core_model.data.pfnpic import DatasetError, holdout_images, load_split, read_annotations
 
 MINI = Path(__file__).parent / "fixtures" / "pfnpic_mini"
 

@@ -5,10 +5,10 @@ import argparse
 import pytest
 import torch
 
-from core_model import precision
-from core_model.cli_info import compute_report
-from core_model.cli_train import add_arguments
-from core_model.precision import CpuInfo, autocast, dtype_name, resolve_dtype
+from core_model.cli.info import compute_report
+from core_model.cli.train import add_arguments
+from core_model.runtime import precision
+from core_model.runtime.precision import CpuInfo, autocast, dtype_name, resolve_dtype
 
 AVX2_ONLY = CpuInfo(model="AMD EPYC", torch_capability="AVX2", bf16_flags=())
 WITH_AMX = CpuInfo(model="Intel Xeon", torch_capability="AVX512", bf16_flags=("amx_bf16",))

@@ -7,9 +7,9 @@ import pytest
 import torch
 
 from core_model import make_config
-from core_model.boxes import iou_matrix
-from core_model.ipot import cosine_cost, ipot, ot_distance
-from core_model.pretrain import (
+from core_model.data.boxes import iou_matrix
+from core_model.training.ipot import cosine_cost, ipot, ot_distance
+from core_model.training.pretrain import (
     PretrainConfig,
     PretrainCorpus,
     augment_crops,
@@ -19,7 +19,7 @@ from core_model.pretrain import (
     mask_tokens,
     pretrain,
 )
-from core_model.train import TrainConfig, initial_model
+from core_model.training.train import TrainConfig, initial_model
 
 from .test_train import MICRO
 from .toydata import make_toy_dataset
@@ -162,9 +162,9 @@ def test_augmented_region_classification_trains(corpus, tmp_path):
 def test_fine_tuning_starts_from_the_pretrained_backbone(corpus, tmp_path):
     cfg = PretrainConfig(steps=4, batch_size=8, precision="fp32", log_every=2, save_every=4)
     pretrain([corpus], tmp_path / "pre", make_config("demo", **MICRO), cfg, progress=False)
-    from core_model.checkpoint import load_checkpoint
+    from core_model.model.checkpoint import load_checkpoint
     backbone, _, _ = load_checkpoint(tmp_path / "pre" / "backbone")
-    from core_model.tokenizer import InstructionTokenizer
+    from core_model.model.tokenizer import InstructionTokenizer
     model = initial_model(make_config("demo", **MICRO), TrainConfig(init=str(tmp_path / "pre")),
                           InstructionTokenizer())
     assert torch.equal(model.classifier.weight, backbone.classifier.weight)  # the ITM head
@@ -194,8 +194,8 @@ def test_pretraining_resumes_exactly_after_a_kill(corpus, tmp_path):
 def test_pretraining_on_a_fixed_detector_keeps_its_cnn(corpus, tmp_path):
     """The paper's order: a detector first (RAC trains the CNN), then the transformer is
     pretrained on its fixed features, and fine-tuning can swap in another run's CNN."""
-    from core_model.checkpoint import load_checkpoint
-    from core_model.tokenizer import InstructionTokenizer
+    from core_model.model.checkpoint import load_checkpoint
+    from core_model.model.tokenizer import InstructionTokenizer
     config = make_config("demo", **MICRO)
     def rac_losses(out, steps, **kw):
         pretrain([corpus], out, config, PretrainConfig(

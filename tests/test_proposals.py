@@ -8,16 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core_model.boxes import iou_matrix
-from core_model.pfnpic import load_split
-from core_model.proposals import (
+from core_model.data.boxes import iou_matrix
+from core_model.data.pfnpic import load_split
+from core_model.data.proposals import (
     MAX_REGIONS,
     DetectorSim,
     propose_regions,
     recall,
     simulate_detections,
 )
-from core_model.scene import load_image
+from core_model.data.scene import load_image
 
 FIXTURES = Path(__file__).parent / "fixtures"
 REAL = json.loads((FIXTURES / "real_photo_boxes.json").read_text())
@@ -114,7 +114,7 @@ def test_proposer_recall_on_the_real_photo():
 def generated_recall(root: Path, images: int, seed: int) -> tuple[int, int]:
     """(objects found at IoU >= 0.5 with the default cap, objects) over generated scenes (the
     ranking was fitted on seeds 5, 7 and 13, none of the seeds used here)."""
-    from core_model.synth import generate
+    from core_model.data.synth import generate
     generate("tabletop", root, images=images, seed=seed, progress=False)
     found = total = 0
     for split in ("train", "validation", "test"):

@@ -10,8 +10,8 @@ import torch
 from rerun.chunk import RrdReader
 
 from core_model.cli import main as tdu
-from core_model.evaluate import read_predictions
-from core_model.train import train
+from core_model.scoring.evaluate import read_predictions
+from core_model.training.train import train
 from recordings import blueprint as bp
 from recordings.labels import LabelKey, LabelStore
 
@@ -153,7 +153,7 @@ def test_bad_inputs_fail_clearly_and_write_nothing(run, tmp_path, capsys):
 
 
 def test_a_recording_that_stops_half_way_leaves_no_file(run, tmp_path):
-    from core_model.scorer import Scorer
+    from core_model.scoring.scorer import Scorer
     from recordings.record import write_recording
     from recordings.source import cases, open_split
 

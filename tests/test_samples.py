@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from core_model import make_config
-from core_model.dataset import MLUFIDataset
-from core_model.pfnpic import ImageRecord, ObjectRecord
-from core_model.samples import image_samples, label_regions, subsample_pairs
-from core_model.synth.grammar import BOX_POS
+from core_model.data.dataset import MLUFIDataset
+from core_model.data.pfnpic import ImageRecord, ObjectRecord
+from core_model.data.samples import image_samples, label_regions, subsample_pairs
+from core_model.data.synth.grammar import BOX_POS
 
 from .toydata import make_toy_dataset
 
@@ -133,9 +133,9 @@ def test_split_sizes_default_to_the_papers(tmp_path, tokenizer):
 def test_merged_folders_keep_every_image_and_sum_the_paper_sizes(tmp_path):
     import json
 
-    from core_model.dataset import paper_size
-    from core_model.merge import merge_datasets
-    from core_model.pfnpic import load_split
+    from core_model.data.dataset import paper_size
+    from core_model.data.merge import merge_datasets
+    from core_model.data.pfnpic import load_split
     a = make_toy_dataset(tmp_path / "a", images=(3, 1, 1), seed=1)
     b = make_toy_dataset(tmp_path / "b", images=(2, 1, 2), seed=2)
     (b / "synth.json").write_text(json.dumps({"domain": "room"}))

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from core_model.cli import main
-from core_model.synth import KINDS, SynthError, generate
-from core_model.synth.compose import Stage
-from core_model.synth.dataset import split_counts
-from core_model.synth.semantics import Meaning, resolve
-from core_model.synth.sprites import Sprite
-from core_model.synth.world import IVI_MAX_AREA, IVI_MIN_SIDE, SceneObject, SynthScene
-from core_model.tokenizer import InstructionTokenizer
+from core_model.data.synth import KINDS, SynthError, generate
+from core_model.data.synth.compose import Stage
+from core_model.data.synth.dataset import split_counts
+from core_model.data.synth.semantics import Meaning, resolve
+from core_model.data.synth.sprites import Sprite
+from core_model.data.synth.world import IVI_MAX_AREA, IVI_MIN_SIDE, SceneObject, SynthScene
+from core_model.model.tokenizer import InstructionTokenizer
 
 SPLITS = ("train", "validation", "test")
 INSTRUCTION_KINDS = {"attribute", "location", "relation", "destination", "casual"}

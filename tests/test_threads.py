@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from core_model import threads
+from core_model.runtime import threads
 
 
 @pytest.mark.parametrize("cores, load, runnable, want", [

@@ -4,7 +4,7 @@ import shutil
 
 import pytest
 
-from core_model.tokenizer import (
+from core_model.model.tokenizer import (
     EmptyInstructionError,
     InstructionTokenizer,
     NothingToReadError,

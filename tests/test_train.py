@@ -10,11 +10,11 @@ import pytest
 import torch
 
 from core_model import make_config
-from core_model.checkpoint import CheckpointError, load_checkpoint
-from core_model.dataset import DataConfigError, MLUFIDataset, training_order
-from core_model.evaluate import accuracy_by_candidate, accuracy_by_kind, confusion
-from core_model.samples import Sample
-from core_model.train import TrainConfig, learning_rate, train
+from core_model.data.dataset import DataConfigError, MLUFIDataset, training_order
+from core_model.data.samples import Sample
+from core_model.model.checkpoint import CheckpointError, load_checkpoint
+from core_model.scoring.evaluate import accuracy_by_candidate, accuracy_by_kind, confusion
+from core_model.training.train import TrainConfig, learning_rate, train
 
 from .toydata import make_toy_dataset
 
@@ -81,7 +81,7 @@ def test_an_existing_run_is_not_overwritten(toy, tmp_path):
 
 
 def test_a_truncated_trainer_state_is_a_clear_error(toy, tmp_path):
-    """CheckpointError, which the tdu command prints as one line (core_model/cli.py)."""
+    """CheckpointError, which the tdu command prints as one line (core_model/cli/__init__.py)."""
     train(toy, tmp_path / "run", micro_config(), recipe(steps=4), progress=False, stop_at=2)
     state = tmp_path / "run" / "latest" / "trainer_state.pt"
     state.write_bytes(state.read_bytes()[:1000])      # killed while the disk filled up
@@ -186,7 +186,7 @@ def test_accuracy_by_instruction_kind():
 
 
 def test_accuracy_by_what_the_candidate_is():
-    from core_model.pfnpic import ImageRecord, ObjectRecord
+    from core_model.data.pfnpic import ImageRecord, ObjectRecord
     boxes = [[0, 0, 10, 10], [20, 0, 30, 10], [40, 0, 50, 10]]
     objects = [ObjectRecord(np.array(b, np.float32), "tl", ["i"], k, {"kind": kind})
                for k, (b, kind) in enumerate(zip(boxes, ["cup", "cup", "bottle"], strict=True))]
@@ -225,8 +225,8 @@ def test_tdu_eval_prints_the_report_and_writes_predictions(toy, tmp_path):
 
 
 def test_eval_writes_predictions_beside_a_run_but_never_into_the_package(tmp_path, monkeypatch):
-    from core_model.cli_eval import default_predictions_path
-    from core_model.paths import BUNDLED_DEMO
+    from core_model.cli.eval import default_predictions_path
+    from core_model.model.paths import BUNDLED_DEMO
     monkeypatch.chdir(tmp_path)
     assert default_predictions_path(tmp_path / "run" / "best", "test") == \
         tmp_path / "run" / "best" / "predictions-test.jsonl"
@@ -266,8 +266,8 @@ def test_ddp_two_processes_train_one_model(toy, tmp_path):
 def test_init_from_a_checkpoint_copies_its_weights(toy, tmp_path):
     train(toy, tmp_path / "first", micro_config(), recipe(steps=4), progress=False)
     source, _, _ = load_checkpoint(tmp_path / "first" / "latest")
-    from core_model.tokenizer import InstructionTokenizer
-    from core_model.train import initial_model
+    from core_model.model.tokenizer import InstructionTokenizer
+    from core_model.training.train import initial_model
     model = initial_model(micro_config(), recipe(init=str(tmp_path / "first" / "latest")),
                           InstructionTokenizer())
     assert torch.equal(model.pooler.weight, source.pooler.weight)
@@ -288,8 +288,8 @@ def test_init_from_a_checkpoint_copies_its_weights(toy, tmp_path):
 
 def test_the_geometry_bias_can_learn_faster_than_the_rest():
     """Its own learning-rate multiplier, for a bias grown at zero on a trained model."""
-    from core_model.architectures import build_model
-    from core_model.train import make_optimizer
+    from core_model.model.architectures import build_model
+    from core_model.training.train import make_optimizer
     model = build_model(micro_config(geometry_bias=True))
     groups = make_optimizer(model, recipe(geometry_lr_scale=10.0)).param_groups
     geometry = {id(p) for p in model.geometry_bias.parameters()}
@@ -301,8 +301,8 @@ def test_the_geometry_bias_can_learn_faster_than_the_rest():
 
 def test_precomputed_npz_features_train_the_paper_layout(toy, tmp_path):
     """A folder of UNITER-layout .npz files (boxes, features) replaces the built-in CNN."""
-    from core_model.npz_features import write_region_features
-    from core_model.pfnpic import load_split
+    from core_model.data.npz_features import write_region_features
+    from core_model.data.pfnpic import load_split
     rng = np.random.default_rng(0)
     features = tmp_path / "features"
     for split in ("train", "validation", "test"):
@@ -322,8 +322,8 @@ def test_precomputed_npz_features_train_the_paper_layout(toy, tmp_path):
 def test_a_frozen_region_encoder_runs_once_and_changes_nothing(toy, tmp_path):
     """With the CNN frozen, the dataset holds its features instead of crops; the model then
     gives the same logits as when it reads the crops itself."""
-    from core_model.model import TargetDependentUniter
-    from core_model.tokenizer import InstructionTokenizer
+    from core_model.model.model import TargetDependentUniter
+    from core_model.model.tokenizer import InstructionTokenizer
     config = micro_config()
     torch.manual_seed(0)
     model = TargetDependentUniter(config).eval()

@@ -6,8 +6,8 @@ import torch.nn.functional as F
 
 from core_model import make_config
 from core_model.cli import main
-from core_model.model import CONTEXT_TYPE, TEXT_TYPE, TargetDependentUniter
-from core_model.uniter_init import apply_uniter_init
+from core_model.model.model import CONTEXT_TYPE, TEXT_TYPE, TargetDependentUniter
+from core_model.training.uniter_init import apply_uniter_init
 
 from .toydata import make_toy_dataset
 

@@ -13,10 +13,10 @@ import pytest
 import torch
 
 from core_model import InstructionTokenizer, Scene, Scorer, TargetDependentUniter, make_config
-from core_model.attention import select, target_to_words, word_to_regions
-from core_model.checkpoint import save_checkpoint
-from core_model.scene import SceneError, load_image
-from core_model.tokenizer import EmptyInstructionError
+from core_model.data.scene import SceneError, load_image
+from core_model.model.checkpoint import save_checkpoint
+from core_model.model.tokenizer import EmptyInstructionError
+from core_model.scoring.attention import select, target_to_words, word_to_regions
 from viewer import render
 from viewer.app import Debouncer, InteractivePage, PortTaken, StartScene, ViewerApp
 from viewer.regions import load_regions, propose_regions, scene_from_files
@@ -189,7 +189,7 @@ def test_proposed_regions_find_objects_in_the_real_photo():
     boxes = propose_regions(load_image(PHOTO))
     assert 10 <= len(boxes) <= 30
     objects = np.array(list(json.loads(PHOTO_BOXES.read_text())["boxes"].values()))
-    from core_model.boxes import iou_matrix
+    from core_model.data.boxes import iou_matrix
     found = (iou_matrix(objects, boxes).max(axis=1) > 0.5).mean()
     assert found > 0.5, found
 

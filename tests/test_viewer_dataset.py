@@ -12,10 +12,10 @@ import pytest
 import torch
 
 from core_model import InstructionTokenizer, Scorer, TargetDependentUniter
-from core_model.checkpoint import save_checkpoint
 from core_model.cli import main as tdu
-from core_model.dataset import MLUFIDataset
-from core_model.evaluate import predict, read_predictions
+from core_model.data.dataset import MLUFIDataset
+from core_model.model.checkpoint import save_checkpoint
+from core_model.scoring.evaluate import predict, read_predictions
 from recordings.labels import LabelKey, LabelStore, LabelStoreError
 from recordings.source import SourceError
 from recordings.suggest import suggest

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from core_model.evaluate import read_predictions
+from core_model.scoring.evaluate import read_predictions
 
 from .test_viewer_browser import ARGS, CHROMIUM, wait_for
 from .test_viewer_dataset import one_thread, run  # noqa: F401  (module fixtures)

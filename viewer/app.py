@@ -18,10 +18,10 @@ import viser
 import viser._messages
 
 from core_model import Scene, Scorer
-from core_model.boxes import BoxError
-from core_model.scene import SceneError, decode_image
-from core_model.threads import idle_cores
-from core_model.tokenizer import TokenizerError
+from core_model.data.boxes import BoxError
+from core_model.data.scene import SceneError, decode_image
+from core_model.model.tokenizer import TokenizerError
+from core_model.runtime.threads import idle_cores
 
 from .access import ConnectionGuard, new_token
 from .regions import propose_regions

@@ -17,7 +17,7 @@ LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from core_model.precision import add_dtype_argument
+    from core_model.runtime.precision import add_dtype_argument
 
     p = argparse.ArgumentParser(
         prog="tdu-viewer", description="Interactive debugger for Target-dependent UNITER: type "
@@ -70,15 +70,15 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     import torch
 
-    from core_model.allocator import return_freed_memory
+    from core_model.runtime.allocator import return_freed_memory
 
     return_freed_memory()   # a viewer runs for hours: large temporaries must not pile up
     torch.set_num_threads(max(1, args.threads))
     from core_model import Scorer
-    from core_model.backbone import BackboneError
-    from core_model.checkpoint import CheckpointError
-    from core_model.precision import resolve_dtype
-    from core_model.scene import SceneError
+    from core_model.data.scene import SceneError
+    from core_model.model.backbone import BackboneError
+    from core_model.model.checkpoint import CheckpointError
+    from core_model.runtime.precision import resolve_dtype
 
     from .app import PortTaken, StartScene, ViewerApp
     from .regions import scene_from_files
@@ -112,12 +112,12 @@ def serve_dataset(args: argparse.Namespace) -> int:
     """Dataset mode: load the split and predictions once, then serve a page per tab."""
 
     from core_model import Scorer
-    from core_model.backbone import BackboneError
-    from core_model.checkpoint import CheckpointError
-    from core_model.dataset import DataConfigError
-    from core_model.paths import default_checkpoint
-    from core_model.precision import resolve_dtype
-    from core_model.scene import SceneError
+    from core_model.data.dataset import DataConfigError
+    from core_model.data.scene import SceneError
+    from core_model.model.backbone import BackboneError
+    from core_model.model.checkpoint import CheckpointError
+    from core_model.model.paths import default_checkpoint
+    from core_model.runtime.precision import resolve_dtype
     from recordings.labels import LabelStore, LabelStoreError
     from recordings.source import SourceError
 

@@ -20,7 +20,7 @@ from collections.abc import Callable
 import numpy as np
 import viser
 
-from core_model.evaluate import confusion
+from core_model.scoring.evaluate import confusion
 from recordings.labels import LabelStore, LabelStoreError
 from recordings.suggest import CATEGORIES, DESCRIPTIONS
 

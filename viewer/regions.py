@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from core_model import proposals
-from core_model.boxes import BoxError, as_boxes, xywh_to_xyxy
-from core_model.scene import Scene, SceneError, load_image
+from core_model.data import proposals
+from core_model.data.boxes import BoxError, as_boxes, xywh_to_xyxy
+from core_model.data.scene import Scene, SceneError, load_image
 
 ASSETS = Path(__file__).parent / "assets"
 EXAMPLE_IMAGE = ASSETS / "example_scene.png"
@@ -77,12 +77,12 @@ def write_regions(path: str | Path, boxes: np.ndarray, instructions: list[str] =
 
 def generated_scene(out: str | Path, seed: int = 0, max_instructions: int = 8
                     ) -> tuple[Path, Path]:
-    """Draw one synthetic tabletop image with core_model.synth into `out` (PFN-PIC layout) and
+    """Draw one synthetic tabletop image with core_model.data.synth into `out` (PFN-PIC layout) and
     write `out`/regions.json next to it: the simulated detector's boxes (what training and
     evaluation score) and the image's instructions. Returns (image, regions file)."""
-    from core_model.dataset import detect_regions
-    from core_model.pfnpic import load_split
-    from core_model.synth import generate
+    from core_model.data.dataset import detect_regions
+    from core_model.data.pfnpic import load_split
+    from core_model.data.synth import generate
 
     out = Path(out)
     generate("tabletop", out, images=1, seed=seed, fractions=(1.0, 0.0, 0.0), overwrite=True,

@@ -14,9 +14,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from core_model.dataset import MLUFIDataset
-from core_model.scene import Scene, load_image
-from core_model.scorer import Scorer
+from core_model.data.dataset import MLUFIDataset
+from core_model.data.scene import Scene, load_image
+from core_model.scoring.scorer import Scorer
 from recordings.labels import LabelKey
 from recordings.source import compute_predictions, load_predictions, open_split
 from recordings.suggest import Suggestion, suggest

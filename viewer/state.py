@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from core_model import PreparedScene, Scene, Scorer, ScoreResult
-from core_model.attention import Head, Layer, select
+from core_model.scoring.attention import Head, Layer, select
 
 from . import render
 

@@ -14,7 +14,7 @@ import numpy as np
 import viser
 
 from core_model import ScoreResult
-from core_model.tokenizer import Encoding
+from core_model.model.tokenizer import Encoding
 
 from . import render
 from .state import ViewOptions, attention_views

@@ -25,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .synth import SynthError, generate
+    from ..data.synth import SynthError, generate
     try:
         s = generate(args.domain, args.out, args.images, args.seed, args.split_fractions,
                      workers=args.workers, overwrite=args.overwrite, progress=not args.quiet)

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .pfnpic import ImageRecord
-from .samples import Sample, region_owners
+from ..data.pfnpic import ImageRecord
+from ..data.samples import Sample, region_owners
 
 
 @torch.inference_mode()

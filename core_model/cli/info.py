@@ -25,8 +25,8 @@ def compute_report() -> str:
     the cores this process may use and how busy the machine is, and what --dtype auto picks."""
     import torch
 
-    from .precision import NATIVE_BF16_FLAGS, cpu_info, dtype_label, resolve_dtype
-    from .threads import choose_threads, free_cores
+    from ..runtime.precision import NATIVE_BF16_FLAGS, cpu_info, dtype_label, resolve_dtype
+    from ..runtime.threads import choose_threads, free_cores
 
     cpu = cpu_info()
     flags = ", ".join(cpu.bf16_flags) or f"none of {', '.join(NATIVE_BF16_FLAGS)}"
@@ -46,8 +46,8 @@ def compute_report() -> str:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from .paths import checkpoint_search_path
-    from .tokenizer import InstructionTokenizer, TokenizerError
+    from ..model.paths import checkpoint_search_path
+    from ..model.tokenizer import InstructionTokenizer, TokenizerError
 
     print(f"tdu {_version('tdu')}  python {platform.python_version()}  {platform.machine()}")
     for dist in ("torch", "transformers", "numpy", "opencv-python-headless", "viser", "rerun-sdk",

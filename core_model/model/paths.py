@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-BUNDLED_DEMO = Path(__file__).parent / "demo_model"
+BUNDLED_DEMO = Path(__file__).parents[1] / "demo_model"
 
 
 def checkpoint_search_path() -> list[tuple[str, Path | None]]:

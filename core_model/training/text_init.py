@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from .tokenizer import DEFAULT_TOKENIZER, InstructionTokenizer, default_tokenizer_path
+from ..model.tokenizer import DEFAULT_TOKENIZER, InstructionTokenizer, default_tokenizer_path
 
 WORDS = "embeddings.word_embeddings.weight"
 

@@ -23,24 +23,24 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm import tqdm
 
-from .backbone import VisionBackbone, open_backbone, with_backbone
-from .batching import pad_ids, pad_index
-from .boxes import iou_matrix
-from .checkpoint import (
+from ..data.boxes import iou_matrix
+from ..data.dataset import ImageRegions, detect_regions, image_regions
+from ..data.pfnpic import load_split
+from ..data.samples import label_regions, stable_seed
+from ..model.backbone import VisionBackbone, open_backbone, with_backbone
+from ..model.batching import pad_ids, pad_index
+from ..model.checkpoint import (
     CheckpointError,
     drop_records_after,
     load_checkpoint,
     load_training_state,
     save_checkpoint,
 )
-from .config import ModelConfig
-from .dataset import ImageRegions, detect_regions, image_regions
+from ..model.config import ModelConfig
+from ..model.model import Batch, TargetDependentUniter
+from ..model.tokenizer import InstructionTokenizer
+from ..runtime.precision import autocast
 from .ipot import ot_distance
-from .model import Batch, TargetDependentUniter
-from .pfnpic import load_split
-from .precision import autocast
-from .samples import label_regions, stable_seed
-from .tokenizer import InstructionTokenizer
 
 TASKS = ("itm", "mlm", "mrfr", "mrc", "rac")
 THUMBNAIL = 6   # MRFR target for crops: the region's 6x6 colour thumbnail (108 values)
@@ -66,7 +66,7 @@ class PretrainConfig:
     ot_weight: float = 0.1
     seed: int = 0
     data_seed: int = 0
-    precision: str = "auto"       # --dtype (core_model/precision.py); older runs: bf16, fp32
+    precision: str = "auto"       # --dtype (core_model/runtime/precision.py); older runs: bf16, fp32
     log_every: int = 50
     save_every: int = 1_000
     init: str | None = None               # a run or checkpoint to start from (e.g. a detector)
@@ -93,7 +93,7 @@ class PretrainCorpus:
     def __init__(self, roots: list[str | Path], config: ModelConfig,
                  tokenizer: InstructionTokenizer, *, seed: int = 0, progress: bool = True,
                  split: str = "train", backbone: VisionBackbone | None = None):
-        from .synth.catalog import COLOURS, KINDS
+        from ..data.synth.catalog import COLOURS, KINDS
         self.kinds = ("background",) + tuple(KINDS)
         self.colours = ("none",) + tuple(COLOURS)
         self.images: dict[str, ImageRegions] = {}

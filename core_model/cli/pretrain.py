@@ -7,11 +7,11 @@ import json
 import shlex
 import sys
 
-from .backbone import BACKBONE_HELP
-from .cli_train import parse_overrides
-from .config import make_config
-from .precision import add_dtype_argument
-from .pretrain import TASKS, PretrainConfig, pretrain
+from ..model.backbone import BACKBONE_HELP
+from ..model.config import make_config
+from ..runtime.precision import add_dtype_argument
+from ..training.pretrain import TASKS, PretrainConfig, pretrain
+from .train import parse_overrides
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..tokenizer import InstructionTokenizer
+from ...model.tokenizer import InstructionTokenizer
 from .catalog import CATALOG
 from .semantics import (
     ANCHORED,

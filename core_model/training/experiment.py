@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .checkpoint import load_checkpoint
-from .config import make_config
-from .dataset import split_for_checkpoint
-from .evaluate import accuracy_by_kind, predict
+from ..data.dataset import split_for_checkpoint
+from ..model.checkpoint import load_checkpoint
+from ..model.config import make_config
+from ..scoring.evaluate import accuracy_by_kind, predict
 from .pretrain import PretrainConfig, detector_accuracy, pretrain
 from .train import STATE_FILE, TrainConfig, train
 
@@ -80,7 +80,7 @@ class ExperimentConfig:
     itm_hard_negatives: float = 1.0
     ot_weight: float = 0.0
     augment_detector: bool = False    # RAC with random flip, shift, scale and brightness
-    precision: str = "auto"           # every stage's --dtype (core_model/precision.py)
+    precision: str = "auto"           # every stage's --dtype (core_model/runtime/precision.py)
     workers: int = 2
 
 
@@ -99,7 +99,7 @@ def pretraining_text(cfg: ExperimentConfig) -> str:
 
 
 def ensure_data(path: Path, domain: str, images: int, seed: int, workers: int) -> Path:
-    from .synth import generate
+    from ..data.synth import generate
     if not (path / "synth.json").is_file():
         generate(domain, path, images, seed, workers=workers, overwrite=True)
     return path

@@ -13,11 +13,11 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from .backbone import BACKBONE_HELP, VisionBackbone, describe, same_backbone
-from .dataset import detect_regions
-from .npz_features import feature_path, write_region_features
-from .pfnpic import load_split
-from .scene import load_image
+from ..data.dataset import detect_regions
+from ..data.npz_features import feature_path, write_region_features
+from ..data.pfnpic import load_split
+from ..data.scene import load_image
+from ..model.backbone import BACKBONE_HELP, VisionBackbone, describe, same_backbone
 
 RECORD = "backbone.json"
 

@@ -18,11 +18,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .backbone import VisionBackbone
-from .batching import pad_ids, pad_index
+from ..model.backbone import VisionBackbone
+from ..model.batching import pad_ids, pad_index
 from .boxes import location_features
-from .config import ModelConfig
-from .model import Batch
+from ..model.config import ModelConfig
+from ..model.model import Batch
 from .pfnpic import ImageRecord, Split, load_split
 from .samples import (
     PAPER_SPLIT_SIZES,
@@ -33,7 +33,7 @@ from .samples import (
     subsample_pairs,
 )
 from .scene import crop_regions, load_image
-from .tokenizer import InstructionTokenizer
+from ..model.tokenizer import InstructionTokenizer
 
 
 class DataConfigError(ValueError):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from .evaluate import format_comparison, paired_comparison, read_predictions
+from ..scoring.evaluate import format_comparison, paired_comparison, read_predictions
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

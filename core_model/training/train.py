@@ -22,22 +22,22 @@ import torch.distributed as dist
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from .architectures import build_model
-from .backbone import VisionBackbone, attached_backbone, open_backbone, with_backbone
-from .checkpoint import (
+from ..data.dataset import DataConfigError, MLUFIDataset, training_order
+from ..model.architectures import build_model
+from ..model.backbone import VisionBackbone, attached_backbone, open_backbone, with_backbone
+from ..model.checkpoint import (
     CheckpointError,
     drop_records_after,
     load_checkpoint,
     load_training_state,
     save_checkpoint,
 )
-from .config import ModelConfig
-from .dataset import DataConfigError, MLUFIDataset, training_order
-from .evaluate import confusion, predict
-from .model import Batch, ModelOutput, TargetDependentUniter
-from .precision import autocast, dtype_label, resolve_dtype
+from ..model.config import ModelConfig
+from ..model.model import Batch, ModelOutput, TargetDependentUniter
+from ..model.tokenizer import InstructionTokenizer
+from ..runtime.precision import autocast, dtype_label, resolve_dtype
+from ..scoring.evaluate import confusion, predict
 from .text_init import apply_text_init
-from .tokenizer import InstructionTokenizer
 from .uniter_init import apply_uniter_init
 
 STATE_FILE = "trainer_state.pt"

@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..data.scene import Scene, SceneError, crop_regions
+from ..model.backbone import VisionBackbone, attached_backbone
+from ..model.batching import scene_batch
+from ..model.model import TargetDependentUniter
+from ..model.tokenizer import Encoding, InstructionTokenizer
 from .attention import Layout
-from .backbone import VisionBackbone, attached_backbone
-from .batching import scene_batch
-from .model import TargetDependentUniter
-from .scene import Scene, SceneError, crop_regions
-from .tokenizer import Encoding, InstructionTokenizer
 
 # Activations a forward may hold at once, per chunk of candidates: 300 regions (the most a
 # Scene takes) score in a few hundred MB instead of one batch of several GB.
@@ -82,7 +82,7 @@ class Scorer:
     def from_checkpoint(cls, path: str | Path, dtype: torch.dtype = torch.float32,
                         backbone: str | Path | VisionBackbone | None = None, **kwargs) -> Scorer:
         """`backbone`: the vision model (or its folder) a backbone checkpoint was trained on."""
-        from .checkpoint import load_checkpoint
+        from ..model.checkpoint import load_checkpoint
         if backbone is not None and not isinstance(backbone, VisionBackbone):
             backbone = VisionBackbone(backbone)
         model, tokenizer, meta = load_checkpoint(path, backbone=backbone)
@@ -93,7 +93,7 @@ class Scorer:
     @classmethod
     def default(cls, **kwargs) -> Scorer:
         """The demo model shipped inside the package."""
-        from .paths import default_checkpoint
+        from ..model.paths import default_checkpoint
         return cls.from_checkpoint(default_checkpoint(), **kwargs)
 
     @torch.no_grad()  # not inference_mode: callers may feed these features to a model in training

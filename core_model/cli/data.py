@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .pfnpic import SPLITS, DatasetError, Problem, load_split
+from ..data.pfnpic import SPLITS, DatasetError, Problem, load_split
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.data_command == "merge":
-        from .merge import merge_datasets
+        from ..data.merge import merge_datasets
         summary = merge_datasets(args.sources, args.out, overwrite=args.overwrite)
         print(f"wrote {args.out}: {summary['images']} images from "
               f"{', '.join(c['name'] for c in summary['components'])}")

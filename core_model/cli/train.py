@@ -9,11 +9,11 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from .backbone import BACKBONE_HELP
-from .config import make_config
-from .precision import add_dtype_argument
-from .train import TrainConfig, parse_sizes, seeds_summary, train
-from .uniter_init import parse_layers
+from ..model.backbone import BACKBONE_HELP
+from ..model.config import make_config
+from ..runtime.precision import add_dtype_argument
+from ..training.train import TrainConfig, parse_sizes, seeds_summary, train
+from ..training.uniter_init import parse_layers
 
 
 def parse_overrides(items: list[str]) -> dict:

@@ -9,10 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .backbone import BACKBONE_HELP, open_backbone
-from .checkpoint import load_checkpoint
-from .dataset import split_for_checkpoint
-from .evaluate import (
+from ..data.dataset import split_for_checkpoint
+from ..model.backbone import BACKBONE_HELP, open_backbone
+from ..model.checkpoint import load_checkpoint
+from ..model.paths import BUNDLED_DEMO
+from ..scoring.evaluate import (
     accuracy_by_candidate,
     accuracy_by_kind,
     confusion,
@@ -21,7 +22,6 @@ from .evaluate import (
     prediction_records,
     write_predictions,
 )
-from .paths import BUNDLED_DEMO
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

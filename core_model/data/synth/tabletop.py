@@ -15,7 +15,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from . import texture
+from ..synth import texture
 from .catalog import CATALOG, KINDS, SIZES
 from .compose import Placement, Stage
 from .draw import paint_rects, poly_mask, rounded_rect

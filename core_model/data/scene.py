@@ -11,7 +11,7 @@ from .boxes import as_boxes, check_inside, location_features
 
 MAX_IMAGE_PIXELS = 40_000_000   # about 7,000 x 5,700: larger images are refused, not decoded
 # Each candidate's sequence holds every region, so scoring costs grow with N^2 (memory is kept
-# bounded by chunking, core_model/scorer.py); 300 is well above any scene of the paper's data.
+# bounded by chunking, core_model/scoring/scorer.py); 300 is well above any scene of the paper's data.
 MAX_REGIONS = 300
 
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import texture
+from ..synth import texture
 from .catalog import CATALOG, KINDS
 from .compose import Stage
 from .draw import paint_rects

@@ -8,9 +8,9 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from .cli_pretrain import parse_mix
-from .experiment import METHODS, ExperimentConfig, run_table2
-from .precision import add_dtype_argument
+from ..runtime.precision import add_dtype_argument
+from ..training.experiment import METHODS, ExperimentConfig, run_table2
+from .pretrain import parse_mix
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

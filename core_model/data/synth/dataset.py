@@ -39,7 +39,7 @@ _GRAMMAR = None
 def _grammar():
     global _GRAMMAR
     if _GRAMMAR is None:
-        from ..tokenizer import InstructionTokenizer
+        from ...model.tokenizer import InstructionTokenizer
         from .grammar import Grammar
         _GRAMMAR = Grammar(InstructionTokenizer())
     return _GRAMMAR
@@ -51,7 +51,7 @@ def image_rng(seed: int, domain: str, index: int) -> np.random.Generator:
 
 def make_image(domain: str, seed: int, index: int) -> tuple[dict, bytes]:
     """One image and its jsonl record (image_file set, split not yet known)."""
-    from . import room, tabletop
+    from ..synth import room, tabletop
     rng = image_rng(seed, domain, index)
     scene = (tabletop if domain == "tabletop" else room).render(rng)
     grammar = _grammar()
