@@ -24,19 +24,22 @@ ALLOWED = {
     "recordings": {"core_model", "drawing"},
     "viewer": {"core_model", "drawing", "recordings"},
 }
+# core_model's subpackages in layers: each may import only those before it, so runtime imports
+# nothing and anything may use it; the root core_model/__init__.py re-exports public names.
+LAYERS = ("runtime", "model", "data", "scoring", "training", "cli")
 BEGIN, END = "<!-- import graph: begin -->", "<!-- import graph: end -->"
 
 
-def module_name(path: Path) -> str:
-    parts = path.relative_to(ROOT).with_suffix("").parts
+def module_name(path: Path, root: Path) -> str:
+    parts = path.relative_to(root).with_suffix("").parts
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def modules() -> dict[str, Path]:
+def modules(root: Path) -> dict[str, Path]:
     found = {}
     for top in TOP:
-        for path in sorted((ROOT / top).rglob("*.py")):
-            found[module_name(path)] = path
+        for path in sorted((root / top).rglob("*.py")):
+            found[module_name(path, root)] = path
     return found
 
 
@@ -67,16 +70,21 @@ def imports_of(name: str, path: Path, known: dict[str, Path]) -> set[str]:
     return found
 
 
-def package_of(module: str) -> str:
+def _layer(module: str) -> int | None:
+    parts = module.split(".")
+    if parts[0] == "core_model" and len(parts) > 1 and parts[1] in LAYERS:
+        return LAYERS.index(parts[1])
+    return None
+
+
+def package_of(module: str, known: dict[str, Path]) -> str:
     """The unit drawn in the diagram: core_model's subpackages, the other packages whole."""
     parts = module.split(".")
-    if parts[0] == "core_model" and len(parts) > 1 and parts[1] in SUBPACKAGES:
-        return ".".join(parts[:2])
+    if parts[0] == "core_model" and len(parts) > 1:
+        sub = ".".join(parts[:2])
+        if sub in known and known[sub].name == "__init__.py":
+            return sub
     return parts[0]
-
-
-SUBPACKAGES = {p.name for p in (ROOT / "core_model").iterdir()
-               if (p / "__init__.py").is_file()}
 
 
 def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -110,21 +118,27 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return out
 
 
-def analyse() -> tuple[dict[str, set[str]], list[str]]:
-    known = modules()
+def analyse(root: Path = ROOT) -> tuple[dict[str, set[str]], list[str]]:
+    """The package graph, and every import that breaks a rule."""
+    known = modules(root)
     graph = {name: imports_of(name, path, known) for name, path in known.items()}
     problems = []
     for name, targets in graph.items():
-        for target in targets:
+        for target in sorted(targets):
             a, b = name.split(".")[0], target.split(".")[0]
             if a != b and b not in ALLOWED[a]:
                 problems.append(f"{name} imports {target}: {a} may not import {b}")
+            low, high = _layer(name), _layer(target)
+            if low is not None and high is not None and high > low:
+                problems.append(f"{name} imports {target}: core_model.{LAYERS[low]} may not "
+                                f"import core_model.{LAYERS[high]}")
     for component in cycles(graph):
         problems.append("import cycle between modules: " + ", ".join(component))
     packages: dict[str, set[str]] = {}
     for name, targets in graph.items():
-        edges = packages.setdefault(package_of(name), set())
-        edges.update(package_of(t) for t in targets if package_of(t) != package_of(name))
+        here = package_of(name, known)
+        edges = packages.setdefault(here, set())
+        edges.update(p for p in (package_of(t, known) for t in targets) if p != here)
     # the root core_model/__init__.py re-exports the public names: it is the package's face,
     # not a layer, so it is left out of the subpackage cycle check
     inner = {k: {t for t in v if t != "core_model"} for k, v in packages.items() if k != "core_model"}
