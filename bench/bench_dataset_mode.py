@@ -75,11 +75,11 @@ def main() -> None:
     page.set_sort("p ascending")     # mixes the images: steps of both kinds
     same, new, save = [], [], []
     for i in range(min(args.steps, len(page.browser.order) - 1)):
-        image = page.view.prediction["image_file"]
+        image = page.view.prediction.image_file
         page.choose(("ER", "AE", "OOV", "IVI", "OCE")[i % 5])
         save.append(timed(page.save))
         t = timed(lambda: page.step(1))
-        (same if page.view.prediction["image_file"] == image else new).append(t)
+        (same if page.view.prediction.image_file == image else new).append(t)
     server.stop()
     regions = np.mean([len(r.boxes) for r in source.dataset.regions.values()])
     print(f"{args.images} tabletop images, {len(source.predictions)} test predictions, "

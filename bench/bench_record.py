@@ -57,11 +57,11 @@ def main() -> None:
         # after Rerun's chunk compression, which would flatter the size
         pick = np.unique(np.linspace(0, len(every) - 1, min(args.samples, len(every))).round())
         preds = [every[int(i)] for i in pick]
-        regions = [len(dataset.regions[r["image_file"]].boxes) for r in preds]
-        pieces = [len(scorer.tokenizer.encode(r["instruction"], scorer.config.max_text_len))
+        regions = [len(dataset.regions[r.image_file].boxes) for r in preds]
+        pieces = [len(scorer.tokenizer.encode(r.instruction, scorer.config.max_text_len))
                   for r in preds]
         print(f"model: {which}; torch threads {torch.get_num_threads()}")
-        images = len({r["image_file"] for r in preds})
+        images = len({r.image_file for r in preds})
         print(f"{len(preds)} samples of {args.data} {args.split}: {images} images, "
               f"{sum(regions) / len(regions):.1f} regions and "
               f"{sum(pieces) / len(pieces):.1f} word pieces per sample")

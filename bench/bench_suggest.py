@@ -36,7 +36,7 @@ def main() -> None:
           f"{len(failures)} failures, {planted} of them with a planted cause")
     labels = LabelStore(args.labels, create=False) if args.labels else None
     result = measure(scorer, dataset, failures, labels=labels,
-                     key=lambda r: LabelKey.of(args.data, args.split, r["id"], args.checkpoint),
+                     key=lambda r: LabelKey.of(args.data, args.split, r.id, args.checkpoint),
                      progress=sys.stderr.isatty())
     print(result.format())
 

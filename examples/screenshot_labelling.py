@@ -94,10 +94,10 @@ def main() -> None:
             page.keyboard.press("Enter")             # label the first failure as suggested
             page.get_by_text("Saved").first.wait_for(timeout=15_000)
             for _ in range(len(tab.browser.order) - 1):
-                shown = tab.view.prediction["id"]
+                shown = tab.view.prediction.id
                 page.keyboard.press("n")
                 for _ in range(100):
-                    if tab.view.prediction["id"] != shown:
+                    if tab.view.prediction.id != shown:
                         break
                     time.sleep(0.05)
                 if tab.labeller.suggestion.category != "OCE":

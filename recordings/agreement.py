@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from tqdm import tqdm
 
 from core_model.data.dataset import MLUFIDataset
+from core_model.scoring.predictions import Prediction
 from core_model.scoring.scorer import Scorer
 
 from .labels import LabelKey, LabelStore
@@ -57,8 +58,9 @@ class Agreement:
         return "\n".join(lines)
 
 
-def measure(scorer: Scorer, dataset: MLUFIDataset, predictions: Iterable[dict], *,
-            labels: LabelStore | None = None, key: Callable[[dict], LabelKey] | None = None,
+def measure(scorer: Scorer, dataset: MLUFIDataset, predictions: Iterable[Prediction], *,
+            labels: LabelStore | None = None,
+            key: Callable[[Prediction], LabelKey] | None = None,
             progress: bool = True) -> Agreement:
     """Score each failure's scene, suggest, and compare with its reference."""
     failures = select(list(predictions), "failures")
@@ -66,10 +68,10 @@ def measure(scorer: Scorer, dataset: MLUFIDataset, predictions: Iterable[dict], 
     for case in tqdm(cases(dataset, failures), total=len(failures), desc="suggesting",
                      disable=not progress):
         pred = case.prediction
-        scores = scorer.score(scorer.prepare(case.scene), pred["instruction"])
+        scores = scorer.score(scorer.prepare(case.scene), pred.instruction)
         first = suggest(pred, case.scene.boxes, scores.probs, scores.encoding,
                         case.gt_boxes)[0]
         label = labels.get(key(pred)) if labels is not None and key is not None else None
-        result.add(label.category if label else (pred.get("info") or {}).get("planted"),
+        result.add(label.category if label else pred.info.get("planted"),
                    first.category)
     return result

@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         chosen = select(predictions, args.only)
         summary = write_recording(
             out, scorer, cases(dataset, chosen), total=len(chosen), labels=labels,
-            key=lambda r: LabelKey.of(args.data, args.split, r["id"], args.checkpoint),
+            key=lambda r: LabelKey.of(args.data, args.split, r.id, args.checkpoint),
             budget=budget, name=f"{Path(args.checkpoint).name} {args.split} {args.only}",
             properties={"checkpoint": Path(args.checkpoint).resolve(),
                         "data": Path(args.data).resolve(), "split": args.split,
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
             TokenizerError, BackboneError, OSError) as exc:
         print(f"tdu record: {exc}", file=sys.stderr)
         return 2
-    failures = sum(r["outcome"] in ("FP", "FN") for r in predictions)
+    failures = sum(r.is_failure for r in predictions)
     print(f"recorded {summary.samples} of {len(predictions)} predictions ({failures} failures) "
           f"to {out}: {summary.bytes / 1e6:.2f} MB, {summary.kb_per_sample:.0f} KB per sample, "
           f"{summary.samples / max(summary.seconds, 1e-9):.1f} samples/s")

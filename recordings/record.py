@@ -26,18 +26,18 @@ from tqdm import tqdm
 from core_model.data.scene import Scene
 from core_model.model.tokenizer import Encoding
 from core_model.scoring.attention import word_to_regions
+from core_model.scoring.predictions import Prediction
 from core_model.scoring.scorer import Scorer, ScoreResult
 from viewer.render import colours, heatmap
 
 from . import blueprint as bp
 from .labels import Label, LabelKey, LabelStore
-from .source import FAILURES, Case
+from .source import Case
 from .suggest import DESCRIPTIONS, Suggestion, suggest
 
 GREEN, BLUE = (40, 220, 60), (40, 110, 255)
 THIN, THICK = -1.0, -2.5   # line radii; negative: screen points, the same at any image size
 BATCH_BYTES = 8 << 20
-P_MISMATCH = 1e-3   # scene p and `tdu eval` p further apart than this are reported
 
 
 @dataclass(frozen=True)
@@ -69,7 +69,8 @@ class RecordSummary:
 
 def write_recording(path: str | Path, scorer: Scorer, cases: Iterable[Case], *, total: int,
                     labels: LabelStore | None = None,
-                    key: Callable[[dict], LabelKey] | None = None, budget: Budget = Budget(),
+                    key: Callable[[Prediction], LabelKey] | None = None,
+                    budget: Budget = Budget(),
                     name: str = "tdu failures", properties: dict | None = None,
                     progress: bool = True) -> RecordSummary:
     """Log every case and write `path` (first to a temporary file, so a run that stops half-way
@@ -96,7 +97,7 @@ def write_recording(path: str | Path, scorer: Scorer, cases: Iterable[Case], *, 
                                          disable=not progress)):
             label = labels.get(key(case.prediction)) if labels is not None else None
             if not log_case(rec, step, cache, case, label):
-                mismatched.append(case.prediction["id"])
+                mismatched.append(case.prediction.id)
             count += 1
         rec.flush()
     except BaseException:
@@ -138,32 +139,31 @@ def log_case(rec: rr.RecordingStream, step: int, cache: SceneCache, case: Case,
     """One sample step. Returns False when the scene's p for the candidate differs from the
     prediction's (e.g. the checkpoint changed since `tdu eval`)."""
     pred, scene = case.prediction, case.scene
-    cand = int(pred["cand_idx"])
-    cache.enter(pred["image_file"], scene)
-    result = cache.score(pred["instruction"], cand)
+    cand = pred.cand_idx
+    cache.enter(pred.image_file, scene)
+    result = cache.score(pred.instruction, cand)
     probs = result.probs
     p = float(probs[cand])
-    failure = pred["outcome"] in FAILURES
     suggestions = (suggest(pred, scene.boxes, probs, result.encoding, case.gt_boxes)
-                   if failure else [])
+                   if pred.is_failure else [])
 
     rec.set_time(bp.TIMELINE, sequence=step)
     log_scene(rec, cache, scene.boxes, probs, pred)
     rec.log(bp.INFO, rr.AnyValues(
-        sample_id=pred["id"], image_file=pred["image_file"], cand_idx=cand,
-        label=int(pred["label"]), outcome=pred["outcome"], p_eval=float(pred["p"]),
+        sample_id=pred.id, image_file=pred.image_file, cand_idx=cand, label=pred.label,
+        outcome=pred.outcome, p_eval=pred.p,
         suggested=suggestions[0].category if suggestions else None,
         labelled=label.category if label else None))   # None: not logged
     rec.log(bp.INSTRUCTION, rr.TextDocument(instruction_markdown(pred, result.encoding, p),
                                             media_type=rr.MediaType.MARKDOWN))
-    rec.log(bp.SUGGESTION, rr.TextDocument(category_markdown(suggestions, label, failure),
+    rec.log(bp.SUGGESTION, rr.TextDocument(category_markdown(suggestions, label, pred.is_failure),
                                            media_type=rr.MediaType.MARKDOWN))
     rec.log(bp.SCORES, rr.BarChart(probs.astype(np.float32)))
     rec.log(bp.P, rr.Scalars(p))
-    rec.log(bp.LABEL, rr.Scalars(float(pred["label"])))
+    rec.log(bp.LABEL, rr.Scalars(float(pred.label)))
     if cache.scorer.config.architecture == "td-uniter":
         log_attention(rec, result, cand)
-    return abs(p - float(pred["p"])) <= P_MISMATCH
+    return pred.agrees(p)
 
 
 def encode_scene_image(image: np.ndarray, budget: Budget) -> tuple[bytes, float]:
@@ -181,7 +181,7 @@ def encode_scene_image(image: np.ndarray, budget: Budget) -> tuple[bytes, float]
 
 
 def log_scene(rec: rr.RecordingStream, cache: SceneCache, boxes: np.ndarray, probs: np.ndarray,
-              pred: dict) -> None:
+              pred: Prediction) -> None:
     rec.log(bp.IMAGE, rr.EncodedImage(contents=cache.jpeg, media_type="image/jpeg"))
     # the image's pixels -> the scene's (original) pixels, logged every step: images differ
     rec.log(bp.IMAGE, rr.Transform3D(scale=[1 / cache.scale, 1 / cache.scale, 1.0]))
@@ -189,14 +189,14 @@ def log_scene(rec: rr.RecordingStream, cache: SceneCache, boxes: np.ndarray, pro
         array=boxes, array_format=rr.Box2DFormat.XYXY, colors=colours(probs),
         labels=[f"r{k} {q:.2f}" for k, q in enumerate(probs)], show_labels=False, radii=THIN,
         draw_order=10.0))
-    cand = int(pred["cand_idx"])
+    cand = pred.cand_idx
     # a candidate that is the target lies on it: one chip says both, or the two cover each other
-    same = bool(pred["label"])
-    rec.log(bp.TARGET, rr.Boxes2D(array=[pred["target_box"]], array_format=rr.Box2DFormat.XYXY,
+    same = bool(pred.label)
+    rec.log(bp.TARGET, rr.Boxes2D(array=[pred.target_box], array_format=rr.Box2DFormat.XYXY,
                                   colors=[GREEN], labels=["target"], show_labels=not same,
                                   radii=THICK, draw_order=20.0))
     rec.log(bp.CANDIDATE, rr.Boxes2D(
-        array=[pred["cand_box"]], array_format=rr.Box2DFormat.XYXY, colors=[BLUE],
+        array=[pred.cand_box], array_format=rr.Box2DFormat.XYXY, colors=[BLUE],
         labels=[f"r{cand}{' = target' if same else ''} p {float(probs[cand]):.2f}"],
         radii=THICK, draw_order=30.0))
 
@@ -220,13 +220,13 @@ def md(text: str) -> str:
     return re.sub(r"([\\`*_{}\[\]<>()#+\-.!|~])", r"\\\1", str(text))
 
 
-def instruction_markdown(pred: dict, encoding: Encoding, p: float) -> str:
+def instruction_markdown(pred: Prediction, encoding: Encoding, p: float) -> str:
     """Short enough for its panel: every piece on one line, a table for the OOV words only (a
     table row per word pushed the rest of the text out of view)."""
-    truth = "the target" if pred["label"] else "not the target"
-    lines = [f"## {md(pred['instruction'])}", "",
-             f"**{pred['outcome']}**: candidate r{pred['cand_idx']} is {truth}; p = {p:.3f} "
-             f"(eval: {float(pred['p']):.3f})", "",
+    truth = "the target" if pred.label else "not the target"
+    lines = [f"## {md(pred.instruction)}", "",
+             f"**{pred.outcome}**: candidate r{pred.cand_idx} is {truth}; p = {p:.3f} "
+             f"(eval: {pred.p:.3f})", "",
              f"word pieces: {' · '.join(md(x) for x in encoding.pieces[1:-1])}", ""]
     if encoding.oov_words:
         lines += ["| OOV word | word pieces | |", "|---|---|---|"]
@@ -235,8 +235,8 @@ def instruction_markdown(pred: dict, encoding: Encoding, p: float) -> str:
                   for w in encoding.oov_words]
     if encoding.truncated:
         lines += ["", f"*truncated from {encoding.original_length} word pieces*"]
-    lines += ["", f"sample {md(pred['id'])} · image {md(pred['image_file'])} · IoU with the "
-              f"target {float(pred['iou']):.2f}"]
+    lines += ["", f"sample {md(pred.id)} · image {md(pred.image_file)} · IoU with the "
+              f"target {pred.iou:.2f}"]
     return "\n".join(lines)
 
 

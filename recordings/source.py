@@ -15,10 +15,14 @@ import numpy as np
 
 from core_model.data.dataset import MLUFIDataset, split_for_checkpoint
 from core_model.data.scene import Scene, load_image
-from core_model.scoring.evaluate import predict, prediction_records, read_predictions
+from core_model.scoring.evaluate import predict
+from core_model.scoring.predictions import (
+    Prediction,
+    PredictionsError,
+    predictions_of,
+    read_predictions,
+)
 from core_model.scoring.scorer import Scorer
-
-FAILURES = ("FP", "FN")
 
 
 class SourceError(ValueError):
@@ -29,7 +33,7 @@ class SourceError(ValueError):
 class Case:
     """One prediction with its scene."""
 
-    prediction: dict
+    prediction: Prediction
     scene: Scene
     gt_boxes: np.ndarray   # [M, 4] every object of the image
 
@@ -44,53 +48,51 @@ def open_split(scorer: Scorer, data: str | Path, split: str, *, size: int | str 
 
 
 def compute_predictions(scorer: Scorer, dataset: MLUFIDataset, checkpoint: str | Path
-                        ) -> list[dict]:
-    """The `tdu eval` JSON records, computed by the same code."""
+                        ) -> list[Prediction]:
+    """The `tdu eval` records, computed by the same code."""
     probs = predict(scorer.model, dataset)
-    return prediction_records(dataset.samples, probs, dataset.split, str(checkpoint))
+    return predictions_of(dataset.samples, probs, dataset.split, str(checkpoint))
 
 
-def load_predictions(path: str | Path, dataset: MLUFIDataset) -> list[dict]:
+def load_predictions(path: str | Path, dataset: MLUFIDataset) -> list[Prediction]:
     """A `tdu eval` predictions file, checked against the dataset sample by sample."""
     try:
         records = read_predictions(path)
-    except (OSError, ValueError) as exc:
+    except OSError as exc:
         raise SourceError(f"cannot read predictions {path}: {exc}") from exc
+    except PredictionsError as exc:
+        raise SourceError(f"cannot read predictions: {exc}") from exc
     by_id = {s.id: s for s in dataset.samples}
     for line, r in enumerate(records, 1):
-        missing = [k for k in ("id", "split", "cand_idx", "cand_box", "p", "outcome") if k not in r]
-        if missing:
-            raise SourceError(f"{path}:{line} lacks {', '.join(missing)}: not a `tdu eval` "
-                              f"predictions file")
-        if r["split"] != dataset.split:
-            raise SourceError(f"{path}:{line} is from split {r['split']!r}, not "
+        if r.split != dataset.split:
+            raise SourceError(f"{path}:{line} is from split {r.split!r}, not "
                               f"{dataset.split!r}")
-        sample = by_id.get(r["id"])
+        sample = by_id.get(r.id)
         if sample is None:
-            raise SourceError(f"{path}:{line}: sample {r['id']} is not in {dataset.root} "
+            raise SourceError(f"{path}:{line}: sample {r.id} is not in {dataset.root} "
                               f"{dataset.split} (another dataset or --data-seed?)")
-        if sample.cand_idx != r["cand_idx"] or not np.allclose(sample.cand_box, r["cand_box"]):
-            raise SourceError(f"{path}:{line}: sample {r['id']} has candidate r{r['cand_idx']} "
-                              f"{r['cand_box']} there but r{sample.cand_idx} {sample.cand_box} "
-                              f"here (another detector seed?)")
+        if sample.cand_idx != r.cand_idx or not np.allclose(sample.cand_box, r.cand_box):
+            raise SourceError(f"{path}:{line}: sample {r.id} has candidate r{r.cand_idx} "
+                              f"{list(r.cand_box)} there but r{sample.cand_idx} "
+                              f"{sample.cand_box} here (another detector seed?)")
     return records
 
 
-def select(predictions: list[dict], only: str) -> list[dict]:
+def select(predictions: list[Prediction], only: str) -> list[Prediction]:
     """'failures' (FP and FN, as in the paper's error analysis) or 'all'."""
     if only == "all":
         return list(predictions)
     if only == "failures":
-        return [r for r in predictions if r["outcome"] in FAILURES]
+        return [r for r in predictions if r.is_failure]
     raise ValueError(f"only must be 'failures' or 'all', not {only!r}")
 
 
-def cases(dataset: MLUFIDataset, predictions: list[dict]) -> Iterator[Case]:
+def cases(dataset: MLUFIDataset, predictions: list[Prediction]) -> Iterator[Case]:
     """Each prediction with its scene; an image is read once for its run of predictions."""
     name, image = None, None
     for r in predictions:
-        if r["image_file"] != name:
-            name = r["image_file"]
+        if r.image_file != name:
+            name = r.image_file
             image = load_image(dataset.records[name].image_path)
         record, regions = dataset.records[name], dataset.regions[name]
         # precomputed or a backbone's pooled features: the scene scores from the dataset's own

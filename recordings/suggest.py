@@ -19,13 +19,13 @@ Categories are tried in ORDER, the most specific evidence first:
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from core_model.data.boxes import iou_matrix
 from core_model.model.tokenizer import Encoding
+from core_model.scoring.predictions import Prediction
 
 CATEGORIES = ("ER", "AE", "OOV", "IVI", "OCE")   # Table III's row order
 DESCRIPTIONS = {"ER": "Excessive region", "AE": "Ambiguous expression",
@@ -55,11 +55,11 @@ class Suggestion:
     reason: str
 
 
-def suggest(prediction: Mapping, boxes, probs, encoding: Encoding, gt_boxes,
+def suggest(prediction: Prediction, boxes, probs, encoding: Encoding, gt_boxes,
             thresholds: Thresholds = Thresholds()) -> list[Suggestion]:
     """Every category the evidence points to, in ORDER; [OCE] when none does.
 
-    prediction: a `tdu eval` record (its `cand_idx` and `target_box` are read);
+    prediction: the failure (its `cand_idx` and `target_box` are read);
     boxes [N, 4] and probs [N]: every region of the image and its p for this instruction;
     gt_boxes [M, 4]: the image's ground-truth objects (the target among them)."""
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
@@ -67,10 +67,10 @@ def suggest(prediction: Mapping, boxes, probs, encoding: Encoding, gt_boxes,
     gt = np.asarray(gt_boxes, dtype=np.float64).reshape(-1, 4)
     if len(probs) != len(boxes):
         raise ValueError(f"{len(boxes)} boxes but {len(probs)} probabilities")
-    cand = int(prediction["cand_idx"])
+    cand = prediction.cand_idx
     if not 0 <= cand < len(boxes):
         raise ValueError(f"cand_idx {cand} is not one of the {len(boxes)} regions")
-    target = np.asarray(prediction["target_box"], dtype=np.float64)
+    target = np.asarray(prediction.target_box, dtype=np.float64)
     found = {
         "IVI": _small(target, boxes[cand], cand, thresholds),
         "ER": _excessive(target, boxes, cand, gt, thresholds),

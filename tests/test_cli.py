@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+from .test_predictions import prediction
+
 
 def run(*args):
     return subprocess.run([sys.executable, "-m", "core_model.cli", *args], capture_output=True,
@@ -38,8 +40,8 @@ def test_bad_input_ends_in_one_clear_line_not_a_traceback(tmp_path):
 
 
 def write_predictions(path, rows):
-    path.write_text("".join(json.dumps({"id": i, "label": label, "pred": pred,
-                                        "info": {"kinds": kinds}}) + "\n"
+    path.write_text("".join(json.dumps(prediction(id=i, label=label, pred=pred,
+                                                  info={"kinds": kinds}).to_json()) + "\n"
                             for i, label, pred, kinds in rows))
     return str(path)
 

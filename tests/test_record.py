@@ -10,7 +10,7 @@ import torch
 from rerun.chunk import RrdReader
 
 from core_model.cli import main as tdu
-from core_model.scoring.evaluate import read_predictions
+from core_model.scoring.predictions import read_predictions
 from core_model.training.train import train
 from recordings import blueprint as bp
 from recordings.labels import LabelKey, LabelStore
@@ -54,12 +54,12 @@ def xyxy(centers, half_sizes):
 
 def test_a_failure_recording_matches_the_eval_output(run, tmp_path, capsys):
     data, ckpt, preds = run
-    failures = [r for r in preds if r["outcome"] in ("FP", "FN")]
+    failures = [r for r in preds if r.outcome in ("FP", "FN")]
     assert failures, "the micro model should fail on some test samples"
     labels = tmp_path / "labels.sqlite"
     labelled = failures[0]
     with LabelStore(labels) as store:
-        store.save(LabelKey.of(data, "test", labelled["id"], ckpt), "IVI",
+        store.save(LabelKey.of(data, "test", labelled.id, ckpt), "IVI",
                    "the cup is hidden", suggested="OCE", client="test")
     out = tmp_path / "failures.rrd"
     assert tdu(["record", "--checkpoint", str(ckpt), "--data", str(data), "--split", "test",
@@ -74,10 +74,10 @@ def test_a_failure_recording_matches_the_eval_output(run, tmp_path, capsys):
     store = reader.stream().collect()
     steps, ids = column(store, bp.INFO, "sample_id")
     assert steps == list(range(len(failures)))
-    assert ids == [r["id"] for r in failures]
+    assert ids == [r.id for r in failures]
 
     _, p = column(store, bp.P, "Scalars:scalars")
-    assert np.allclose(p, [r["p"] for r in failures], atol=1e-4)
+    assert np.allclose(p, [r.p for r in failures], atol=1e-4)
     _, scores = column(store, bp.SCORES, "BarChart:values")
     _, centers = column(store, bp.REGIONS, "Boxes2D:centers")
     _, halves = column(store, bp.REGIONS, "Boxes2D:half_sizes")
@@ -87,13 +87,13 @@ def test_a_failure_recording_matches_the_eval_output(run, tmp_path, capsys):
     _, target_h = column(store, bp.TARGET, "Boxes2D:half_sizes")
     _, tensors = column(store, bp.ATTENTION, "Tensor:data")
     for i, r in enumerate(failures):
-        k = r["cand_idx"]
-        assert scores[i]["buffer"][k] == pytest.approx(r["p"], abs=1e-4)
+        k = r.cand_idx
+        assert scores[i]["buffer"][k] == pytest.approx(r.p, abs=1e-4)
         regions = xyxy(centers[i], halves[i])
         assert len(regions) == len(scores[i]["buffer"])
-        assert np.allclose(regions[k], r["cand_box"], atol=0.01)
-        assert np.allclose(xyxy(cand_c[i], cand_h[i]), [r["cand_box"]], atol=1e-3)
-        assert np.allclose(xyxy(target_c[i], target_h[i]), [r["target_box"]], atol=1e-3)
+        assert np.allclose(regions[k], r.cand_box, atol=0.01)
+        assert np.allclose(xyxy(cand_c[i], cand_h[i]), [r.cand_box], atol=1e-3)
+        assert np.allclose(xyxy(target_c[i], target_h[i]), [r.target_box], atol=1e-3)
         layers, heads, words, n = tensors[i]["shape"]
         assert tensors[i]["names"] == bp.DIM_NAMES
         assert (layers, heads, n) == (2, 2, len(regions)) and words >= 3
@@ -121,11 +121,11 @@ def test_recording_everything_computes_the_same_predictions(run, tmp_path):
     store = RrdReader(out).stream().collect()
     steps, ids = column(store, bp.INFO, "sample_id")
     assert len(ids) == 16 and steps == list(range(16))
-    by_id = {r["id"]: r for r in preds}
+    by_id = {r.id: r for r in preds}
     _, p = column(store, bp.P, "Scalars:scalars")
-    assert np.allclose(p, [by_id[i]["p"] for i in ids], atol=1e-4)
+    assert np.allclose(p, [by_id[i].p for i in ids], atol=1e-4)
     _, outcomes = column(store, bp.INFO, "outcome")
-    assert outcomes == [by_id[i]["outcome"] for i in ids]
+    assert outcomes == [by_id[i].outcome for i in ids]
 
 
 def test_bad_inputs_fail_clearly_and_write_nothing(run, tmp_path, capsys):
@@ -138,13 +138,13 @@ def test_bad_inputs_fail_clearly_and_write_nothing(run, tmp_path, capsys):
     assert tdu(base + ["--labels", str(tmp_path / "none.sqlite"), "-o", str(out)]) == 2
     assert "no label store" in capsys.readouterr().err
     other = tmp_path / "other.jsonl"
-    other.write_text(json.dumps({**preds[0], "split": "validation"}) + "\n")
+    other.write_text(json.dumps({**preds[0].to_json(), "split": "validation"}) + "\n")
     assert tdu(base + ["--predictions", str(other), "-o", str(out)]) == 2
     assert "from split 'validation'" in capsys.readouterr().err
-    other.write_text(json.dumps({**preds[0], "id": "nope-o1-i0-r1"}) + "\n")
+    other.write_text(json.dumps({**preds[0].to_json(), "id": "nope-o1-i0-r1"}) + "\n")
     assert tdu(base + ["--predictions", str(other), "-o", str(out)]) == 2
     assert "nope-o1-i0-r1 is not in" in capsys.readouterr().err
-    other.write_text(json.dumps({**preds[0], "cand_idx": preds[0]["cand_idx"] + 1}) + "\n")
+    other.write_text(json.dumps({**preds[0].to_json(), "cand_idx": preds[0].cand_idx + 1}) + "\n")
     assert tdu(base + ["--predictions", str(other), "-o", str(out)]) == 2
     assert "another detector seed" in capsys.readouterr().err
     assert tdu(base + ["--jpeg-quality", "0", "-o", str(out)]) == 2

@@ -7,13 +7,16 @@ import pytest
 from recordings.agreement import Agreement
 from recordings.suggest import CATEGORIES, ORDER, suggest
 
+from .test_predictions import prediction as record
+
 # a tabletop: the target (0) and three other objects well apart
 GT = np.array([[100, 100, 160, 150], [300, 100, 360, 150], [100, 300, 160, 350],
                [300, 300, 360, 350]], np.float32)
 
 
 def prediction(cand=0, target=GT[0]):
-    return {"cand_idx": cand, "target_box": [float(v) for v in target], "label": int(cand == 0)}
+    return record("TP" if cand == 0 else "FP", cand_idx=cand,
+                  target_box=tuple(float(v) for v in target))
 
 
 def categories(*args, **kwargs):

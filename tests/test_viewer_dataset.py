@@ -15,7 +15,8 @@ from core_model import InstructionTokenizer, Scorer, TargetDependentUniter
 from core_model.cli import main as tdu
 from core_model.data.dataset import MLUFIDataset
 from core_model.model.checkpoint import save_checkpoint
-from core_model.scoring.evaluate import predict, read_predictions
+from core_model.scoring.evaluate import predict
+from core_model.scoring.predictions import Prediction, read_predictions
 from recordings.labels import LabelKey, LabelStore, LabelStoreError
 from recordings.source import SourceError
 from recordings.suggest import suggest
@@ -26,6 +27,7 @@ from viewer.labelling import Labeller
 from viewer.samples import BLUE, GREEN, DataSource
 from viewer.state import candidate_at
 
+from .test_predictions import prediction
 from .test_train import micro_config
 from .toydata import make_toy_dataset
 
@@ -116,8 +118,8 @@ def rows(path) -> list[tuple]:
 
 # --- browsing (pure) ------------------------------------------------------------------------
 
-def records(*outcomes_and_p) -> list[dict]:
-    return [{"id": f"s{i}", "outcome": o, "p": p} for i, (o, p) in enumerate(outcomes_and_p)]
+def records(*outcomes_and_p) -> list[Prediction]:
+    return [prediction(o, id=f"s{i}", p=p) for i, (o, p) in enumerate(outcomes_and_p)]
 
 
 PREDS = records(("TP", 0.9), ("FN", 0.2), ("TN", 0.1), ("FP", 0.7), ("FN", 0.45),
@@ -125,7 +127,7 @@ PREDS = records(("TP", 0.9), ("FN", 0.2), ("TN", 0.1), ("FP", 0.7), ("FN", 0.45)
 
 
 def ids(browser: Browser) -> list[str]:
-    return [browser.predictions[i]["id"] for i in browser.order]
+    return [browser.predictions[i].id for i in browser.order]
 
 
 def test_a_cell_shows_exactly_its_samples_in_file_order():
@@ -142,37 +144,37 @@ def test_sorting_by_confidence_keeps_the_shown_sample():
     b = Browser(PREDS)
     b.step(3)                                # s3, p 0.7
     b.set_sort("p ascending")
-    assert ids(b) == ["s2", "s1", "s4", "s5", "s3", "s0", "s6"] and b.current["id"] == "s3"
+    assert ids(b) == ["s2", "s1", "s4", "s5", "s3", "s0", "s6"] and b.current.id == "s3"
     b.set_sort("p descending")
-    assert ids(b) == ["s6", "s0", "s3", "s5", "s4", "s1", "s2"] and b.current["id"] == "s3"
+    assert ids(b) == ["s6", "s0", "s3", "s5", "s4", "s1", "s2"] and b.current.id == "s3"
     b.set_sort("|p - 0.5| ascending (least sure first)")
     assert ids(b)[:2] == ["s4", "s5"] and ids(b)[-1] == "s6"
     b.set_sort("|p - 0.5| descending (surest first)")
     assert ids(b)[0] == "s6"
     with pytest.raises(BrowseError, match="unknown order"):
         b.set_sort("by colour")
-    assert b.current["id"] == "s3" and b.sort in SORTS
+    assert b.current.id == "s3" and b.sort in SORTS
 
 
 def test_stepping_stops_at_the_ends_of_the_view():
     b = Browser(PREDS)
     b.set_cell("FP")
-    assert not b.step(-1) and b.current["id"] == "s3"
-    assert b.step(1) and b.current["id"] == "s6"
-    assert not b.step(1) and b.current["id"] == "s6"
+    assert not b.step(-1) and b.current.id == "s3"
+    assert b.step(1) and b.current.id == "s6"
+    assert not b.step(1) and b.current.id == "s6"
     b.set_cell("TP")                         # s6 is not a TP: the view starts over
-    assert b.current["id"] == "s0"
+    assert b.current.id == "s0"
 
 
 def test_go_to_finds_an_id_and_refuses_unknown_or_hidden_ones_without_moving():
     b = Browser(PREDS, FAILURE_CELLS)
     b.go_to(" s4 ")
-    assert b.current["id"] == "s4"
+    assert b.current.id == "s4"
     with pytest.raises(BrowseError, match="no sample 'nope'"):
         b.go_to("nope")
     with pytest.raises(BrowseError, match="s0 is a TP, which the filter 'failures' hides"):
         b.go_to("s0")
-    assert b.current["id"] == "s4"
+    assert b.current.id == "s4"
 
 
 def test_failures_mode_offers_only_failure_cells_and_refuses_empty_ones():
@@ -191,19 +193,20 @@ def test_failures_mode_offers_only_failure_cells_and_refuses_empty_ones():
 
 def test_the_split_is_rebuilt_with_the_checkpoints_data_seed(run, source):
     data, ckpt, preds = run
-    assert [r["id"] for r in source.predictions] == list(file_records(preds))
+    assert [r.id for r in source.predictions] == list(file_records(preds))
     computed = DataSource.open(source.scorer, ckpt, data, "test", size=None, progress=False)
-    assert [r["id"] for r in computed.predictions] == [r["id"] for r in source.predictions]
-    np.testing.assert_allclose([r["p"] for r in computed.predictions],
-                               [r["p"] for r in source.predictions], atol=1e-5)
-    assert {r["outcome"] for r in source.predictions} == {"TP", "TN", "FP", "FN"}
+    assert [r.id for r in computed.predictions] == [r.id for r in source.predictions]
+    np.testing.assert_allclose([r.p for r in computed.predictions],
+                               [r.p for r in source.predictions], atol=1e-5)
+    assert {r.outcome for r in source.predictions} == {"TP", "TN", "FP", "FN"}
 
 
 def test_predictions_of_another_split_or_seed_are_refused(run, source, tmp_path):
     data, ckpt, preds = run
     lines = read_predictions(preds)
     other = tmp_path / "p.jsonl"
-    other.write_text("".join(json.dumps({**r, "split": "validation"}) + "\n" for r in lines))
+    other.write_text("".join(json.dumps({**r.to_json(), "split": "validation"}) + "\n"
+                             for r in lines))
     with pytest.raises(SourceError, match="from split 'validation'"):
         DataSource.open(source.scorer, ckpt, data, "test", predictions=other, progress=False)
     with pytest.raises(SourceError, match="another dataset or --data-seed"):
@@ -243,8 +246,8 @@ def test_the_target_is_green_the_candidate_blue_and_other_regions_faint(server, 
     pred = page.view.prediction
     ld = page.view.session.loaded
     canvas = page.view.canvas()
-    target = np.asarray(pred["target_box"]) * ld.display.scale
-    cand = ld.boxes[pred["cand_idx"]]
+    target = np.asarray(pred.target_box) * ld.display.scale
+    cand = ld.boxes[pred.cand_idx]
 
     def outline(box) -> tuple[np.ndarray, np.ndarray]:
         x1, y1, x2, y2 = np.round(box).astype(int)
@@ -263,7 +266,7 @@ def test_the_target_is_green_the_candidate_blue_and_other_regions_faint(server, 
     for x1, y1, x2, y2 in np.round([target, cand]).astype(int):
         near[max(y1 - 30, 0):y2 + 30, max(x1 - 30, 0):x2 + 30] = True
     ys, xs = np.concatenate([np.stack(outline(b)) for k, b in enumerate(ld.boxes)
-                             if k != pred["cand_idx"]], axis=1)
+                             if k != pred.cand_idx], axis=1)
     away = ~near[ys, xs]
     assert away.sum() > 100
     pixels = canvas[ys[away], xs[away]].astype(int)
@@ -285,18 +288,18 @@ def test_filter_sort_and_go_to_through_the_pages_controls(server, source):
         assert shown(page)["outcome"] == "FN"
         p.append(shown(page)["p"])
     assert p == sorted(p, reverse=True) and len(p) == page.browser.count("FN")
-    tp = next(r for r in source.predictions if r["outcome"] == "TP")
-    assert not page.go_to(tp["id"])
+    tp = next(r for r in source.predictions if r.outcome == "TP")
+    assert not page.go_to(tp.id)
     assert "hides" in page.nav.content and shown(page)["outcome"] == "FN"
     page.cell.value = next(label for label, cell in page.labels_of.items() if cell == "all")
-    assert page.go_to(tp["id"]) and shown(page)["id"] == tp["id"]
+    assert page.go_to(tp.id) and shown(page)["id"] == tp.id
     assert not page.go_to("<img src=x onerror=alert(1)>")
     assert "&lt;img" in page.nav.content and "<img" not in page.nav.content
 
 
 def test_predictions_from_another_model_are_flagged(server, run, source, tmp_path):
     data, ckpt, preds = run
-    lines = read_predictions(preds)
+    lines = [r.to_json() for r in read_predictions(preds)]
     lines[0]["p"] = 1 - lines[0]["p"]
     other = tmp_path / "p.jsonl"
     other.write_text("".join(json.dumps(r) + "\n" for r in lines))
@@ -330,7 +333,7 @@ def test_the_suggestion_is_preselected_but_saved_only_on_confirm(server, source,
     store = LabelStore(path)
     page = labelling_page(server, source, store)
     pred = page.view.prediction
-    assert pred["outcome"] in ("FP", "FN")
+    assert pred.outcome in ("FP", "FN")
     result = page.view.session.result
     want = suggest(pred, page.view.session.loaded.scene.boxes, result.probs, result.encoding,
                    source.gt_boxes(pred))[0]
@@ -343,17 +346,17 @@ def test_the_suggestion_is_preselected_but_saved_only_on_confirm(server, source,
     page.choose(other)
     page.note.value = "the cup's handle is hidden"       # as if typed
     assert rows(path) == [] and "Saved" not in page.label_status.content
-    n_failures = sum(r["outcome"] in ("FP", "FN") for r in source.predictions)
+    n_failures = sum(r.outcome in ("FP", "FN") for r in source.predictions)
     assert f"0 of {n_failures}</span>" in page.progress_text.content
 
     assert page.save()
-    assert rows(path) == [(pred["id"], other, "the cup's handle is hidden", want.category,
+    assert rows(path) == [(pred.id, other, "the cup's handle is hidden", want.category,
                            "tab 1")]
     assert f"Saved <b>{other}</b>" in page.label_status.content
     assert f"1 of {n_failures}</span>" in page.progress_text.content
     assert page.progress_bar.value == pytest.approx(100 / n_failures)
     assert page.save() and len(rows(path)) == 1 and "Already saved" in page.label_status.content
-    key = LabelKey.of(source.data, "test", pred["id"], source.checkpoint)
+    key = LabelKey.of(source.data, "test", pred.id, source.checkpoint)
     assert LabelStore(path).get(key).category == other
 
 
@@ -361,10 +364,10 @@ def test_a_pending_choice_stays_with_its_sample_and_a_saved_label_comes_back(
         server, source, tmp_path):
     path = tmp_path / "labels.sqlite"
     page = labelling_page(server, source, LabelStore(path))
-    first = page.view.prediction["id"]
+    first = page.view.prediction.id
     page.choose("OOV")
     page.step(1)
-    second = page.view.prediction["id"]
+    second = page.view.prediction.id
     assert second != first and page.labeller.choice.category == page.labeller.suggestion.category
     page.choose("AE")
     assert page.save()
@@ -383,7 +386,7 @@ def test_two_tabs_label_at_once_and_both_labels_are_saved(server, second_server,
     a = labelling_page(server, source, store, "tab 1")
     b = labelling_page(second_server, source, store, "tab 2")
     b.step(1)
-    assert a.view.prediction["id"] != b.view.prediction["id"]      # their own positions
+    assert a.view.prediction.id != b.view.prediction.id   # their own positions
     a.choose("ER")
     b.choose("IVI")
     assert a.labeller.choice.category == "ER"                       # their own choices
@@ -397,8 +400,8 @@ def test_two_tabs_label_at_once_and_both_labels_are_saved(server, second_server,
         t.join(60)
     assert done == [True, True]
     assert sorted(rows(path)) == sorted([
-        (a.view.prediction["id"], "ER", "", a.labeller.suggestion.category, "tab 1"),
-        (b.view.prediction["id"], "IVI", "", b.labeller.suggestion.category, "tab 2")])
+        (a.view.prediction.id, "ER", "", a.labeller.suggestion.category, "tab 1"),
+        (b.view.prediction.id, "IVI", "", b.labeller.suggestion.category, "tab 2")])
     a.show()
     assert "2 of" in a.progress_text.content
 
@@ -422,7 +425,7 @@ def test_the_app_serves_only_what_it_can_show(run, source, tmp_path):
         DatasetApp(source, labels=LabelStore(tmp_path / "l.sqlite"))
     no_failures = DataSource(source.data, "test", source.checkpoint, source.scorer,
                              source.dataset, [r for r in source.predictions
-                                              if r["outcome"] in ("TP", "TN")])
+                                              if r.outcome in ("TP", "TN")])
     with pytest.raises(BrowseError, match="no predictions in failures"):
         DatasetApp(no_failures, failures=True)
 

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from core_model.scoring.evaluate import read_predictions
+from core_model.scoring.predictions import read_predictions
 
 from .test_viewer_browser import ARGS, CHROMIUM, wait_for
 from .test_viewer_dataset import one_thread, run  # noqa: F401  (module fixtures)
@@ -44,7 +44,7 @@ def served(run, tmp_path):  # noqa: F811
     while line and "tdu-viewer: serving" not in line:
         line = proc.stdout.readline()
     assert f"http://127.0.0.1:{port}/" in line, proc.stderr.read()
-    failures = [r for r in read_predictions(preds) if r["outcome"] in ("FP", "FN")]
+    failures = [r for r in read_predictions(preds) if r.outcome in ("FP", "FN")]
     yield line.split(" at ")[-1].strip(), labels, failures   # the printed URL, with its token
     proc.send_signal(signal.SIGINT)
     proc.communicate(timeout=60)
@@ -55,7 +55,7 @@ def test_label_failures_with_keys_and_buttons(served):
         pytest.fail(f"browser tests need Debian's chromium at {CHROMIUM}")
     from playwright.sync_api import sync_playwright
     url, labels, failures = served
-    first, second = failures[0]["id"], failures[1]["id"]
+    first, second = failures[0].id, failures[1].id
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         page = browser.new_page(viewport={"width": 1500, "height": 950})

@@ -8,14 +8,16 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
+from core_model.scoring.predictions import FAILURES, Prediction
+
 CELLS = ("all", "TP", "TN", "FP", "FN", "failures")   # failures: FP and FN (section V-E)
-FAILURE_CELLS = ("failures", "FP", "FN")
-SORTS: dict[str, Callable[[dict], float] | None] = {
+FAILURE_CELLS = ("failures", *FAILURES)
+SORTS: dict[str, Callable[[Prediction], float] | None] = {
     "file order": None,
-    "p ascending": lambda r: r["p"],
-    "p descending": lambda r: -r["p"],
-    "|p - 0.5| ascending (least sure first)": lambda r: abs(r["p"] - 0.5),
-    "|p - 0.5| descending (surest first)": lambda r: -abs(r["p"] - 0.5),
+    "p ascending": lambda r: r.p,
+    "p descending": lambda r: -r.p,
+    "|p - 0.5| ascending (least sure first)": lambda r: abs(r.p - 0.5),
+    "|p - 0.5| descending (surest first)": lambda r: -abs(r.p - 0.5),
 }
 
 
@@ -23,18 +25,18 @@ class BrowseError(ValueError):
     """A request the browser refuses (unknown id, empty cell); the position stays."""
 
 
-def in_cell(record: dict, cell: str) -> bool:
+def in_cell(record: Prediction, cell: str) -> bool:
     if cell == "all":
         return True
     if cell == "failures":
-        return record["outcome"] in ("FP", "FN")
-    return record["outcome"] == cell
+        return record.is_failure
+    return record.outcome == cell
 
 
 class Browser:
     """A filtered, sorted view of the predictions and the position in it."""
 
-    def __init__(self, predictions: Sequence[dict], cells: Sequence[str] = CELLS):
+    def __init__(self, predictions: Sequence[Prediction], cells: Sequence[str] = CELLS):
         unknown = set(cells) - set(CELLS)
         if unknown:
             raise ValueError(f"unknown cells {sorted(unknown)}: use some of {', '.join(CELLS)}")
@@ -57,7 +59,7 @@ class Browser:
         return chosen if key is None else sorted(chosen, key=lambda i: key(self.predictions[i]))
 
     @property
-    def current(self) -> dict:
+    def current(self) -> Prediction:
         return self.predictions[self.order[self.pos]]
 
     def _show(self, cell: str, sort: str) -> None:
@@ -87,11 +89,11 @@ class Browser:
 
     def go_to(self, sample_id: str) -> None:
         sample_id = sample_id.strip()
-        found = [i for i, r in enumerate(self.predictions) if r["id"] == sample_id]
+        found = [i for i, r in enumerate(self.predictions) if r.id == sample_id]
         if not found:
             raise BrowseError(f"no sample {sample_id!r} in these predictions")
         if found[0] not in self.order:
-            outcome = self.predictions[found[0]]["outcome"]
+            outcome = self.predictions[found[0]].outcome
             raise BrowseError(f"sample {sample_id} is a {outcome}, which the filter "
                               f"{self.cell!r} hides")
         self.pos = self.order.index(found[0])

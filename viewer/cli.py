@@ -152,13 +152,13 @@ def serve_dataset(args: argparse.Namespace) -> int:
             BrowseError, BackboneError, PortTaken, OSError) as exc:
         print(f"tdu-viewer: {exc}", file=sys.stderr)
         return 2
-    made_by = {str(Path(r["checkpoint"]).resolve()) for r in source.predictions
-               if r.get("checkpoint")} - {str(checkpoint.resolve())}
+    made_by = {str(Path(r.checkpoint).resolve()) for r in source.predictions
+               if r.checkpoint} - {str(checkpoint.resolve())}
     if args.predictions and made_by:
         print(f"warning: {args.predictions} was made with checkpoint {min(made_by)}, this page "
               f"scores with {checkpoint}: it flags samples whose p differs", file=sys.stderr)
     what = "failures" if args.failures else "predictions"
-    shown = sum(r["outcome"] in ("FP", "FN") for r in source.predictions) if args.failures \
+    shown = sum(r.is_failure for r in source.predictions) if args.failures \
         else len(source.predictions)
     return serve(app, args.host, f"{args.split} of {args.data}: {shown} {what}"
                  + (f", labels in {args.labels}" if labels else ""),

@@ -173,7 +173,7 @@ class DatasetPage:
             if saved is None:
                 self._show_label(notice=f"Already saved: {lab.choice.category}.")
                 return True
-            self._show_label(notice=f"Saved <b>{esc(saved.category)}</b> for {esc(pred['id'])}"
+            self._show_label(notice=f"Saved <b>{esc(saved.category)}</b> for {esc(pred.id)}"
                              f" at {esc(saved.time[11:19])} UTC.")
             return True
 
@@ -209,7 +209,7 @@ class DatasetPage:
         self.view.show(pred)
         result = self.view.session.result
         self.attention.set_words(result.encoding)
-        self.instruction.content = text_html(f"&ldquo;{esc(pred['instruction'])}&rdquo;") + \
+        self.instruction.content = text_html(f"&ldquo;{esc(pred.instruction)}&rdquo;") + \
             pieces_html(result.encoding)
         if self.labeller is not None:
             self.labeller.open(pred, self.view.suggestions()[0])
@@ -221,11 +221,11 @@ class DatasetPage:
         self.image.show(v.canvas())
         self.attention.show(s.result, s.selected)
         b, pred = self.browser, v.prediction
-        truth = "the target" if pred["label"] else "not the target"
+        truth = "the target" if pred.label else "not the target"
         line = (f"<b>{b.pos + 1} of {len(b.order)}</b> ({esc(b.cell)}, {esc(b.sort)})<br>"
-                f"<b>{esc(pred['id'])}</b> in {esc(pred['image_file'])}: candidate "
-                f"<b>r{v.candidate}</b> (blue) is {truth} (green); p=<b>{pred['p']:.4f}</b> "
-                f"&rarr; <b class=\"tdu-outcome\">{esc(pred['outcome'])}</b>")
+                f"<b>{esc(pred.id)}</b> in {esc(pred.image_file)}: candidate "
+                f"<b>r{v.candidate}</b> (blue) is {truth} (green); p=<b>{pred.p:.4f}</b> "
+                f"&rarr; <b class=\"tdu-outcome\">{esc(pred.outcome)}</b>")
         if v.mismatch:
             line += (f'<br><span style="color:#b00">this page scores p={v.p:.4f}: were the '
                      f'predictions made by another checkpoint?</span>')
@@ -235,7 +235,7 @@ class DatasetPage:
 
     def _summary_html(self) -> str:
         preds = self.source.predictions
-        m = confusion(np.array([r["label"] for r in preds]), np.array([r["pred"] for r in preds]))
+        m = confusion(np.array([r.label for r in preds]), np.array([r.pred for r in preds]))
         return text_html(f'<div style="border-bottom:1px solid #ccc;padding-bottom:3px">'
                          f"<b>{esc(self.source.split)}</b>: {m['n']} predictions, accuracy "
                          f"{m['accuracy']:.3f}; TP {m['tp']}, FN {m['fn']}, FP {m['fp']}, "

@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from core_model.scoring.predictions import Prediction
 from recordings.labels import Label, LabelKey, LabelStore
 from recordings.suggest import CATEGORIES, Suggestion
 
@@ -23,14 +24,14 @@ class Choice:
 class Labeller:
     """Pending choices by sample id and the sample being labelled; `save` confirms."""
 
-    def __init__(self, store: LabelStore, key: Callable[[dict], LabelKey], client: str):
+    def __init__(self, store: LabelStore, key: Callable[[Prediction], LabelKey], client: str):
         self.store, self.key, self.client = store, key, client
         self.pending: dict[str, Choice] = {}
-        self.prediction: dict | None = None
+        self.prediction: Prediction | None = None
         self.suggestion: Suggestion | None = None
         self.saved: Label | None = None       # the store's current label of the sample
 
-    def open(self, prediction: dict, suggestion: Suggestion) -> None:
+    def open(self, prediction: Prediction, suggestion: Suggestion) -> None:
         self.prediction, self.suggestion = prediction, suggestion
         self.saved = self.store.get(self.key(prediction))
 
@@ -38,7 +39,7 @@ class Labeller:
     def choice(self) -> Choice:
         """What Save would write: the pending choice, else the saved label, else the
         suggestion (preselected, not saved)."""
-        sid = self.prediction["id"]
+        sid = self.prediction.id
         if sid in self.pending:
             return self.pending[sid]
         if self.saved is not None:
@@ -54,11 +55,11 @@ class Labeller:
     def choose(self, category: str) -> None:
         if category not in CATEGORIES:
             raise ValueError(f"unknown category {category!r}: use one of {', '.join(CATEGORIES)}")
-        self.pending[self.prediction["id"]] = Choice(category, self.choice.note)
+        self.pending[self.prediction.id] = Choice(category, self.choice.note)
 
     def set_note(self, note: str) -> None:
         if note != self.choice.note:
-            self.pending[self.prediction["id"]] = Choice(self.choice.category, note)
+            self.pending[self.prediction.id] = Choice(self.choice.category, note)
 
     def save(self) -> Label | None:
         """Write the choice (LabelStoreError and sqlite errors propagate, the choice kept);
@@ -68,5 +69,5 @@ class Labeller:
         c = self.choice
         self.saved = self.store.save(self.key(self.prediction), c.category, c.note,
                                      suggested=self.suggestion.category, client=self.client)
-        self.pending.pop(self.prediction["id"], None)
+        self.pending.pop(self.prediction.id, None)
         return self.saved

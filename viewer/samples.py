@@ -16,6 +16,7 @@ import numpy as np
 
 from core_model.data.dataset import MLUFIDataset
 from core_model.data.scene import Scene, load_image
+from core_model.scoring.predictions import Prediction
 from core_model.scoring.scorer import Scorer
 from recordings.labels import LabelKey
 from recordings.source import compute_predictions, load_predictions, open_split
@@ -26,7 +27,6 @@ from .state import Session, attention_views
 
 GREEN, BLUE = (40, 220, 60), (40, 110, 255)   # target, scored candidate (the paper's figures)
 FAINT = (235, 235, 235)
-P_MISMATCH = 1e-3   # the page warns when its p and the predictions file's differ by more
 
 
 @dataclass
@@ -38,7 +38,7 @@ class DataSource:
     checkpoint: Path
     scorer: Scorer
     dataset: MLUFIDataset
-    predictions: list[dict]
+    predictions: list[Prediction]
 
     @classmethod
     def open(cls, scorer: Scorer, checkpoint: str | Path, data: str | Path, split: str, *,
@@ -53,22 +53,22 @@ class DataSource:
                    else compute_predictions(scorer, dataset, checkpoint))
         return cls(Path(data), split, Path(checkpoint), scorer, dataset, records)
 
-    def scene(self, prediction: dict, image: np.ndarray | None = None) -> Scene:
+    def scene(self, prediction: Prediction, image: np.ndarray | None = None) -> Scene:
         """The scene the prediction scored: the image and every detector region."""
-        record = self.dataset.records[prediction["image_file"]]
-        regions = self.dataset.regions[prediction["image_file"]]
+        record = self.dataset.records[prediction.image_file]
+        regions = self.dataset.regions[prediction.image_file]
         features = (regions.inputs if self.dataset.config.region_features == "precomputed"
                     else None)
         return Scene(boxes=regions.boxes, features=features, width=record.width,
                      height=record.height,
                      image=load_image(record.image_path) if image is None else image)
 
-    def gt_boxes(self, prediction: dict) -> np.ndarray:
-        return self.dataset.records[prediction["image_file"]].gt_boxes
+    def gt_boxes(self, prediction: Prediction) -> np.ndarray:
+        return self.dataset.records[prediction.image_file].gt_boxes
 
-    def key(self, prediction: dict) -> LabelKey:
+    def key(self, prediction: Prediction) -> LabelKey:
         """The label key `tdu record` and `tdu labels` use for this failure."""
-        return LabelKey.of(self.data, self.split, prediction["id"], self.checkpoint)
+        return LabelKey.of(self.data, self.split, prediction.id, self.checkpoint)
 
 
 class SampleView:
@@ -79,29 +79,30 @@ class SampleView:
 
     def __init__(self, source: DataSource, session: Session):
         self.source, self.session = source, session
-        self.prediction: dict | None = None
+        self.prediction: Prediction | None = None
 
-    def show(self, prediction: dict) -> None:
+    def show(self, prediction: Prediction) -> None:
         s = self.session
-        if s.loaded is None or s.loaded.name != prediction["image_file"]:
-            s.load(self.source.scene(prediction), prediction["image_file"])
-        if s.result is None or s.instruction != prediction["instruction"]:
-            s.score(prediction["instruction"])   # a pair's two samples share one scoring
-        s.pick(int(prediction["cand_idx"]))
+        if s.loaded is None or s.loaded.name != prediction.image_file:
+            s.load(self.source.scene(prediction), prediction.image_file)
+        if s.result is None or s.instruction != prediction.instruction:
+            s.score(prediction.instruction)   # a pair's two samples share one scoring
+        s.pick(prediction.cand_idx)
         self.prediction = prediction
 
     @property
     def candidate(self) -> int:
-        return int(self.prediction["cand_idx"])
+        return self.prediction.cand_idx
 
     @property
     def p(self) -> float:
-        """p of the scored candidate as this page computes it (the file's is prediction['p'])."""
+        """p of the scored candidate as this page computes it (the file's is prediction.p)."""
         return float(self.session.result.probs[self.candidate])
 
     @property
     def mismatch(self) -> bool:
-        return abs(self.p - float(self.prediction["p"])) > P_MISMATCH
+        """The page warns when its p is not the predictions file's."""
+        return not self.prediction.agrees(self.p)
 
     def suggestions(self) -> list[Suggestion]:
         """recordings.suggest on the scored scene: what `tdu record` suggests for it too."""
@@ -117,8 +118,8 @@ class SampleView:
         if s.options.word is not None:
             weights = attention_views(s.result, s.selected, s.options).word_regions
             picture = render.tint_regions(picture, ld.boxes, weights)
-        target = np.asarray(self.prediction["target_box"], np.float64) * ld.display.scale
-        tag = f"r{self.candidate} p={self.prediction['p']:.3f} {self.prediction['outcome']}"
+        target = np.asarray(self.prediction.target_box, np.float64) * ld.display.scale
+        tag = f"r{self.candidate} p={self.prediction.p:.3f} {self.prediction.outcome}"
         drawn = draw_sample(picture, ld.boxes, self.candidate, target, tag,
                             ringed=None if s.selected == self.candidate else s.selected)
         attn = render.legend(ld.display.height, "attn", render.INFERNO, top_label="max")

@@ -6,7 +6,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from ..scoring.evaluate import format_comparison, paired_comparison, read_predictions
+from ..scoring.evaluate import format_comparison, paired_comparison
+from ..scoring.predictions import read_predictions
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

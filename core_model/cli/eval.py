@@ -19,9 +19,8 @@ from ..scoring.evaluate import (
     confusion,
     format_report,
     predict,
-    prediction_records,
-    write_predictions,
 )
+from ..scoring.predictions import predictions_of, write_predictions
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -53,8 +52,8 @@ def run(args: argparse.Namespace) -> int:
     by_kind = accuracy_by_kind(dataset.samples, probs)
     by_candidate = accuracy_by_candidate(dataset.samples, probs, dataset.records)
     path = Path(args.predictions or default_predictions_path(Path(args.checkpoint), args.split))
-    write_predictions(path, prediction_records(dataset.samples, probs, args.split,
-                                               str(args.checkpoint)))
+    write_predictions(path, predictions_of(dataset.samples, probs, args.split,
+                                           str(args.checkpoint)))
     if args.json:
         print(json.dumps({"metrics": metrics, "by_kind": by_kind, "by_candidate": by_candidate,
                           "predictions": str(path)}, indent=2))

@@ -1,18 +1,18 @@
 """The paper's evaluation: accuracy at p > 0.5, the Table IV confusion matrix, and a breakdown
-by instruction kind and by what the candidate is; plus the per-sample predictions file the viewer and recordings read."""
+by instruction kind and by what the candidate is; and two models' predictions compared pair by
+pair (the predictions file itself is core_model/scoring/predictions.py)."""
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterable
-from pathlib import Path
 
 import numpy as np
 import torch
 
 from ..data.pfnpic import ImageRecord
 from ..data.samples import Sample, region_owners
+from .predictions import Prediction
 
 
 @torch.inference_mode()
@@ -93,40 +93,6 @@ def accuracy_by_candidate(samples: Iterable[Sample], probs: np.ndarray,
     return {g: {"n": len(v), "accuracy": float(np.mean(v))} for g, v in groups.items()}
 
 
-def prediction_records(samples: Iterable[Sample], probs: np.ndarray, split: str,
-                       checkpoint: str) -> list[dict]:
-    out = []
-    for s, p in zip(samples, probs, strict=True):
-        pred = int(p > 0.5)
-        out.append({"id": s.id, "split": split, "image_file": s.image_file,
-                    "instruction": s.instruction, "cand_idx": s.cand_idx,
-                    "cand_box": s.cand_box, "target_box": s.gt_box, "iou": s.iou,
-                    "label": s.label, "p": float(p), "pred": pred,
-                    "outcome": outcome(s.label, pred), "object_index": s.object_index,
-                    "instruction_index": s.instruction_index, "info": s.info,
-                    "checkpoint": checkpoint})
-    return out
-
-
-def outcome(label: int, pred: int) -> str:
-    return {(1, 1): "TP", (0, 0): "TN", (0, 1): "FP", (1, 0): "FN"}[(int(label), int(pred))]
-
-
-def write_predictions(path: str | Path, records: list[dict]) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w") as f:
-        for r in records:
-            f.write(json.dumps(r) + "\n")
-    tmp.replace(path)
-
-
-def read_predictions(path: str | Path) -> list[dict]:
-    with open(path) as f:
-        return [json.loads(line) for line in f if line.strip()]
-
-
 def mcnemar_p(only_a: int, only_b: int) -> float:
     """Exact two-sided McNemar test: the chance of a split of the discordant samples at least
     this uneven if both models were equally accurate (a binomial with p = 1/2)."""
@@ -136,12 +102,12 @@ def mcnemar_p(only_a: int, only_b: int) -> float:
     return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n)
 
 
-def paired_comparison(a: list[dict], b: list[dict]) -> dict:
+def paired_comparison(a: list[Prediction], b: list[Prediction]) -> dict:
     """Two models' predictions on the same samples: accuracy of each, the samples only one of
     them gets right, overall and per instruction kind, and McNemar's p. Pairing cancels the
     variance of the test set, so it resolves differences that separate test runs cannot."""
-    by_id = {r["id"]: r for r in b}
-    ids_a = [r["id"] for r in a]
+    by_id = {r.id: r for r in b}
+    ids_a = [r.id for r in a]
     if len(by_id) != len(b) or len(set(ids_a)) != len(a):
         raise ValueError("a predictions file lists some sample twice")
     missing, extra = set(ids_a) - by_id.keys(), by_id.keys() - set(ids_a)
@@ -152,12 +118,12 @@ def paired_comparison(a: list[dict], b: list[dict]) -> dict:
                          f"both on the same --data, --split, --size and --data-seed")
     groups: dict[str, list[int]] = {}
     for ra in a:
-        rb = by_id[ra["id"]]
-        if ra["label"] != rb["label"]:
-            raise ValueError(f"sample {ra['id']} has label {ra['label']} in the first file and "
-                             f"{rb['label']} in the second: not the same data")
-        right_a, right_b = ra["pred"] == ra["label"], rb["pred"] == rb["label"]
-        for g in kind_groups(ra.get("info") or {}):
+        rb = by_id[ra.id]
+        if ra.label != rb.label:
+            raise ValueError(f"sample {ra.id} has label {ra.label} in the first file and "
+                             f"{rb.label} in the second: not the same data")
+        right_a, right_b = ra.pred == ra.label, rb.pred == rb.label
+        for g in kind_groups(ra.info):
             counts = groups.setdefault(g, [0, 0, 0, 0])  # n, A right, B right, only A right
             counts[0] += 1
             counts[1] += right_a
