@@ -20,9 +20,10 @@ from tqdm import tqdm
 
 from ..model.backbone import VisionBackbone
 from ..model.batching import pad_ids, pad_index
-from .boxes import location_features
 from ..model.config import ModelConfig
 from ..model.model import Batch
+from ..model.tokenizer import InstructionTokenizer
+from .boxes import location_features
 from .pfnpic import ImageRecord, Split, load_split
 from .samples import (
     PAPER_SPLIT_SIZES,
@@ -33,7 +34,6 @@ from .samples import (
     subsample_pairs,
 )
 from .scene import crop_regions, load_image
-from ..model.tokenizer import InstructionTokenizer
 
 
 class DataConfigError(ValueError):
