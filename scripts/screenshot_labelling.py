@@ -4,8 +4,8 @@ Makes docs/viewer-labelling.png: a generated tabletop test split, one failure la
 on the suggestion), then the next failure with a specific suggestion, its target word's
 attention picked in the side panel.
 
-    python examples/screenshot_labelling.py --out docs/viewer-labelling.png
-    python examples/screenshot_labelling.py --checkpoint RUN/best --data DIR --out shot.png
+    python scripts/screenshot_labelling.py --out docs/viewer-labelling.png
+    python scripts/screenshot_labelling.py --checkpoint RUN/best --data DIR --out shot.png
 
 Without --checkpoint it uses the shipped demo model, or, while there is none, a random-weight
 demo-size model whose head is rescaled so that p spreads (the picture then shows the page, not

@@ -1,18 +1,19 @@
 """Can a model learn the box words from swapped-box pairs alone? With and without place heads.
 
-    python docs/swap_only_saddle.py --checkpoint runs/demo-geo-x10/best --place-aux 0
-    python docs/swap_only_saddle.py --checkpoint runs/demo-geo-x10/best --place-aux 1
-    python docs/swap_only_saddle.py --checkpoint CKPT --fresh --lr 5e-4 ...
+    python scripts/swap_only_saddle.py --checkpoint runs/demo-geo-x10/best --place-aux 0
+    python scripts/swap_only_saddle.py --checkpoint runs/demo-geo-x10/best --place-aux 1
+    python scripts/swap_only_saddle.py --checkpoint CKPT --fresh --lr 5e-4 ...
 
 (runs/demo-geo-x10/best: the demo model shipped before the place heads, core_model/demo_model at
 commit 997673f.)
 
-Every batch holds 32 tabletop training targets under their instruction (label 1) and under the
-same instruction with another box named (label 0): the region, the context and every other word
-are the same, so only the box words against the candidate's position can tell them apart. Prints
-the match loss every 50 steps (log 2 = 0.693 is chance) and, every 200, how the held-out swapped
-test pairs fare. --place-aux adds `PlaceHeads` (what `tdu train --place-aux` trains with);
---fresh starts the transformer from the text model's weights, keeping only the region CNN.
+Every batch holds 32 (--pairs) tabletop training targets under their instruction (label 1) and
+under the same instruction with another box named (label 0): the region, the context and every
+other word are the same, so only the box words against the candidate's position can tell them
+apart. Prints the match loss every 50 steps (--log-every; log 2 = 0.693 is chance) and, every 200
+(--eval-every), how the held-out swapped test pairs fare. --place-aux adds `PlaceHeads` (what
+`tdu train --place-aux` trains with); --fresh starts the transformer from the text model's
+weights, keeping only the region CNN.
 """
 
 from __future__ import annotations
@@ -51,6 +52,9 @@ def main() -> None:
     p.add_argument("--fresh", action="store_true")
     p.add_argument("--lr", type=float, default=2e-4)
     p.add_argument("--steps", type=int, default=600)
+    p.add_argument("--pairs", type=int, default=32, help="swapped pairs per batch")
+    p.add_argument("--log-every", type=int, default=50)
+    p.add_argument("--eval-every", type=int, default=200)
     p.add_argument("--threads", type=int, default=2)
     args = p.parse_args()
     torch.set_num_threads(args.threads)
@@ -78,7 +82,7 @@ def main() -> None:
     history: list[tuple[float, float]] = []
     started = time.time()
     for step in range(1, args.steps + 1):
-        pick = rng.choice(len(train_neg), 32, replace=False)
+        pick = rng.choice(len(train_neg), args.pairs, replace=False)
         idx = [train_neg[k] for k in pick] + [train_pos[k] for k in pick]
         batch = splits["train"].collate(idx)
         model.train()
@@ -92,11 +96,11 @@ def main() -> None:
         torch.nn.utils.clip_grad_norm_(model.parameters(), 2.0)
         optimizer.step()
         history.append((float(out.loss.detach()), float(place.detach())))
-        if step % 50 == 0:
-            match, aux = np.mean(history[-50:], axis=0)
+        if step % args.log_every == 0:
+            match, aux = np.mean(history[-args.log_every:], axis=0)
             print(f"step {step}: match loss {match:.3f}, place loss {aux:.3f} "
                   f"({time.time() - started:.0f} s)", flush=True)
-        if step % 200 == 0:
+        if step % args.eval_every == 0:
             probs = predict(model, splits["test"])
             neg, pos = probs[test_neg], probs[test_pos]
             print(f"  held out: swapped rejected {np.mean(neg < 0.5):.3f}, as written accepted "

@@ -4,7 +4,7 @@ The viewer is Rerun's own (`rerun --serve-web`); the wasm viewer and the JPEG de
 while under software WebGL, hence the long wait.
 
     tdu record --checkpoint CKPT --data DIR --split test -o /tmp/failures.rrd
-    python bench/screenshot_recording.py /tmp/failures.rrd -o docs/recording.png
+    python scripts/screenshot_recording.py /tmp/failures.rrd -o docs/recording.png
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Does a checkpoint read the box an instruction names? Swap it and see whether p moves.
 
-    python docs/probe_place_words.py --checkpoint core_model/demo_model [--data data/demo/tabletop]
+    python scripts/probe_place_words.py --checkpoint core_model/demo_model [--data DIR]
 
 On every positive test sample whose instruction names the target's box ("in the upper left
 box"), the same box is replaced by another one (`swap_place`, the same edit `tdu train
@@ -26,7 +26,8 @@ from core_model.scoring.evaluate import predict
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", required=True)
-    p.add_argument("--data", default="data/demo/tabletop")
+    p.add_argument("--data", default="data/demo/tabletop", help="generated tabletop data "
+                   "(default data/demo/tabletop)")
     p.add_argument("--split", default="test")
     args = p.parse_args()
     model, tokenizer, meta = load_checkpoint(args.checkpoint)

@@ -1,6 +1,6 @@
 """Ship a trained run as the package's demo model and write its model card from the run itself.
 
-    python docs/make_demo_card.py --run runs/demo --ship
+    python scripts/make_demo_card.py --run runs/demo --ship
 
 Evaluates RUN/best on the test split (paper-sized) of each domain its data merges, copies RUN/best into
 core_model/demo_model (with --ship), and writes docs/demo-model.md. Every figure in the card is
@@ -29,10 +29,12 @@ KEEP = ("config.json", "model.safetensors", "tokenizer")
 
 
 def main() -> None:
-    p = argparse.ArgumentParser()
-    p.add_argument("--run", type=Path, required=True)
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--run", type=Path, required=True,
+                   help="a `tdu train` run folder (summary.json, train_config.json, best/)")
     p.add_argument("--ship", action="store_true", help="copy RUN/best into the package")
-    p.add_argument("--card", type=Path, default=Path("docs/demo-model.md"))
+    p.add_argument("--card", type=Path, default=Path("docs/demo-model.md"),
+                   help="the model card to write")
     p.add_argument("--results", type=Path, default=Path("docs/results.md"),
                    help="its demo section (between the demo markers) is rewritten")
     args = p.parse_args()
@@ -60,7 +62,7 @@ def main() -> None:
         "Target-dependent UNITER in the `demo` configuration, trained on tdu's generated "
         "benchmark (both domains in one folder), shipped in `core_model/demo_model/` and opened "
         "by `Scorer.default()` and `tdu-viewer`. This card is written by "
-        "`python docs/make_demo_card.py --run RUN --ship`.", "",
+        "`python scripts/make_demo_card.py --run RUN --ship`.", "",
         "## How it was made", "",
         "Data (deterministic for its seed):", "", "```bash"]
     lines += dict.fromkeys([*(previous.data if previous else []),

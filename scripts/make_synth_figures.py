@@ -1,15 +1,16 @@
 """Draw the example figures in docs/synth/: generated scenes with their boxes and one instruction.
 
-    python docs/make_synth_figures.py
+    python scripts/make_synth_figures.py
 
-writes docs/synth/{tabletop,room}_{1,2,3}.png. Every object's box is drawn thin; the target of
-the printed instruction is magenta and its anchor objects cyan. The figures are scaled to 512 px
-wide and posterised to 32 levels per channel so that they stay small (the dataset's own PNGs are
-full size and exact).
+writes docs/synth/{tabletop,room}_{1,2,3}.png (--out and --count change the folder and how
+many). Every object's box is drawn thin; the target of the printed instruction is magenta and
+its anchor objects cyan. The figures are scaled to 512 px wide and posterised to 32 levels per
+channel so that they stay small (the dataset's own PNGs are full size and exact).
 """
 
 from __future__ import annotations
 
+import argparse
 import textwrap
 from pathlib import Path
 
@@ -18,7 +19,7 @@ import numpy as np
 
 from core_model.data.synth import make_image
 
-OUT = Path(__file__).parent / "synth"
+OUT = Path(__file__).resolve().parents[1] / "docs" / "synth"
 SEED = 2024
 WIDTH = 512
 MAGENTA, CYAN, WHITE = (255, 0, 255), (255, 255, 0), (235, 235, 235)   # BGR
@@ -62,10 +63,14 @@ def figure(domain: str, index: int) -> np.ndarray:
 
 
 def main() -> None:
-    OUT.mkdir(parents=True, exist_ok=True)
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, default=OUT, help="folder to write (default docs/synth)")
+    p.add_argument("--count", type=int, default=3, help="figures per domain (default 3)")
+    args = p.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
     for domain in ("tabletop", "room"):
-        for index in range(3):
-            path = OUT / f"{domain}_{index + 1}.png"
+        for index in range(args.count):
+            path = args.out / f"{domain}_{index + 1}.png"
             cv2.imwrite(str(path), figure(domain, index), [cv2.IMWRITE_PNG_COMPRESSION, 9])
             print(f"{path}  {path.stat().st_size // 1024} KB")
 
