@@ -1,0 +1,146 @@
+"""The scripts/ research and screenshot scripts run as written, on tiny inputs, and say what
+they should: generated images from `tdu synth`, a two-step tiny `tdu train` run, and the bundled
+demo model."""
+
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from core_model.model.paths import BUNDLED_DEMO
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPTS = ROOT / "scripts"
+TINY_CNN = ["--config", "tiny", "--set", "region_features=cnn", "--set", "feature_dim=32",
+            "--set", "crop_size=16", "--set", "cnn_channels=[8,16]"]
+
+
+def run(*args: str | Path, cwd: Path, timeout: float = 120) -> str:
+    """Run a command as a user would, on one thread (the inputs are tiny and the cores may be
+    busy); its stdout, or a failure showing both streams."""
+    out = subprocess.run([str(a) for a in args], cwd=cwd, capture_output=True, text=True,
+                         timeout=timeout, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert out.returncode == 0, out.stdout + out.stderr
+    return out.stdout
+
+
+def script(name: str, *args: str | Path, cwd: Path, timeout: float = 120) -> str:
+    return run(sys.executable, SCRIPTS / name, *args, cwd=cwd, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("scripts")
+
+
+@pytest.fixture(scope="module")
+def data(work) -> Path:
+    """Four generated tabletop images: two to train on, one to validate, one to test."""
+    out = work / "tabletop"
+    run(sys.executable, "-m", "core_model.cli", "synth", "--domain", "tabletop", "--out", out,
+        "--images", "4", "--split-fractions", "0.5,0.25,0.25", "--quiet", cwd=work)
+    return out
+
+
+@pytest.fixture(scope="module")
+def tiny_run(work, data) -> Path:
+    """Two steps of a tiny model with a small region CNN: a run folder as `tdu train` writes."""
+    out = work / "run"
+    run(sys.executable, "-m", "core_model.cli", "train", "--data", data, *TINY_CNN, "--out", out,
+        "--steps", "2", "--batch-size", "4", "--eval-every", "2", "--sizes", "all",
+        "--threads", "1", "--no-progress", cwd=work)
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in SCRIPTS.glob("*.py")))
+def test_every_script_explains_itself(name, tmp_path):
+    """`--help` imports the script and everything it imports, and describes it."""
+    out = script(name, "--help", cwd=tmp_path)
+    first = (SCRIPTS / name).read_text().split('"""')[1].splitlines()[0]
+    assert out.startswith(f"usage: {name}"), out
+    assert " ".join(first.split()) in " ".join(out.split()), out
+
+
+@pytest.mark.slow
+def test_make_synth_figures_draws_posterised_scenes_of_both_domains(tmp_path):
+    out = script("make_synth_figures.py", "--out", tmp_path / "figs", "--count", "1",
+                 cwd=tmp_path)
+    figures = sorted((tmp_path / "figs").glob("*.png"))
+    assert [f.name for f in figures] == ["room_1.png", "tabletop_1.png"], out
+    images = [cv2.imread(str(f)) for f in figures]
+    for image in images:
+        assert image.shape[1] == 512 and image.shape[0] > 300
+        assert (image % 8 == 4).all()        # 32 levels per channel, so the PNGs stay small
+    assert not np.array_equal(images[0][:300], images[1][:300])
+
+
+@pytest.mark.slow
+def test_probe_place_words_finds_the_demo_model_reads_the_box_words(data, tmp_path):
+    out = script("probe_place_words.py", "--checkpoint", BUNDLED_DEMO, "--data", data,
+                 "--split", "test", cwd=tmp_path)
+    named = int(re.search(r"(\d+) targets named by their box", out).group(1))
+    written = float(re.search(r"accepted \(p > 0.5\) as written: +([\d.]+)", out).group(1))
+    swapped = float(re.search(r"accepted with another box named instead: ([\d.]+)", out).group(1))
+    assert named > 0, out
+    assert written > 0.8 and swapped < 0.2, out    # the place heads taught it the box words
+    probes = re.findall(r"linear probe of the target token, (input|last layer): right half "
+                        r"([\d.]+), lower half ([\d.]+)", out)
+    assert [p[0] for p in probes] == ["input", "last layer"], out
+    assert all(0 <= float(v) <= 1 for p in probes for v in p[1:]), out
+
+
+@pytest.mark.slow
+def test_swap_only_saddle_starts_an_untrained_model_at_chance(tiny_run, data, tmp_path):
+    out = script("swap_only_saddle.py", "--checkpoint", tiny_run / "best", "--data", data,
+                 "--steps", "2", "--pairs", "4", "--log-every", "1", "--eval-every", "2",
+                 "--place-aux", "1", "--threads", "1", cwd=tmp_path)
+    pairs = re.search(r"(\d+) swapped training pairs, (\d+) held out", out)
+    assert pairs and int(pairs.group(1)) >= 4 and int(pairs.group(2)) > 0, out
+    losses = [float(v) for v in re.findall(r"step \d+: match loss ([\d.]+)", out)]
+    assert len(losses) == 2, out
+    assert all(abs(loss - math.log(2)) < 0.1 for loss in losses), out   # the saddle's log 2
+    held = re.search(r"held out: swapped rejected ([\d.]+), as written accepted ([\d.]+), "
+                     r"ranked above its swap ([\d.]+)", out)
+    assert held and all(0 <= float(v) <= 1 for v in held.groups()), out
+
+
+@pytest.mark.slow
+def test_make_demo_card_writes_the_card_and_the_results_section_from_the_run(tiny_run, tmp_path):
+    card, results = tmp_path / "card.md", tmp_path / "results.md"
+    results.write_text("# Results\n\nbefore\n\n<!-- demo:start -->\nold figures\n"
+                       "<!-- demo:end -->\n\nafter\n")
+    shipped = (BUNDLED_DEMO / "model.safetensors").stat().st_mtime_ns
+    script("make_demo_card.py", "--run", tiny_run, "--card", card, "--results", results,
+           cwd=tmp_path)
+    summary = json.loads((tiny_run / "summary.json").read_text())
+    command = json.loads((tiny_run / "train_config.json").read_text())["command"]
+    text = card.read_text()
+    assert text.startswith("# The shipped demo model")
+    assert command in text and "tdu synth --domain tabletop" in text
+    assert f"- steps: {summary['steps']}, best validation at step {summary['best_step']}" in text
+    test_size = summary["sizes"]["test"]
+    assert re.search(rf"^\| tabletop \| {test_size} \| [\d.]+ \|", text, re.M), text
+    section = results.read_text()
+    assert section.startswith("# Results\n\nbefore\n\n<!-- demo:start -->")
+    assert section.endswith("<!-- demo:end -->\n\nafter\n") and "old figures" not in section
+    assert command in section and f"[{card.name}]({card.name})" in section
+    assert (BUNDLED_DEMO / "model.safetensors").stat().st_mtime_ns == shipped   # no --ship
+
+
+@pytest.mark.slow
+@pytest.mark.browser
+def test_screenshot_viewer_saves_the_page_with_the_scene(tmp_path):
+    shot = tmp_path / "viewer.png"
+    out = script("screenshot_viewer.py", "--out", shot, "--size", "900x600", cwd=tmp_path,
+                 timeout=180)
+    assert f"wrote {shot}" in out
+    image = cv2.imread(str(shot))
+    assert image.shape == (600, 900, 3)
+    assert image.std() > 20      # a rendered page, not a blank one
