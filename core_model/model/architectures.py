@@ -5,7 +5,8 @@
   instruction and the context regions through the transformer; they meet only at the end.
 - "mtcm": an approximation of MTCM (Magassouba et al., RA-L 2019) built on tdu's region
   features: no public code exists and no ImageNet CNN is available here, so its VGG crops are
-  replaced by the same region encoder the other models use (see notes/model-spec.md §7).
+  replaced by the same region encoder the other models use (`MTCM` below says which feature
+  stands for which of its inputs).
 """
 
 from __future__ import annotations

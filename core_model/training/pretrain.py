@@ -1,5 +1,5 @@
 """UNITER pretraining for Target-dependent UNITER: MLM, MRM (feature regression and soft-label
-classification), ITM with word-region alignment by optimal transport (notes §3), and RAC.
+classification), ITM with word-region alignment by optimal transport (ipot.py), and RAC.
 
 RAC (region attribute classification) stands in for what the paper's Faster R-CNN learnt before
 UNITER ever saw it: Visual Genome's object and attribute classes. It trains the region encoder to

@@ -47,7 +47,8 @@ PREDATES = {"bucket_pool": 0}
 
 @dataclass
 class TrainConfig:
-    """Table I of the paper; warm-up and clipping as UNITER's fine-tuning configs (notes §5)."""
+    """Table I of the paper; warm-up and clipping as UNITER's fine-tuning configs (its
+    referring-expression run clips at 2.0 and warms up for 1.5k of its 24k steps)."""
 
     steps: int = 20_000
     batch_size: int = 8
