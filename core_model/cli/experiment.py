@@ -31,7 +31,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="pretraining tasks and ratios, as tdu pretrain --mix")
     p.add_argument("--itm-hard-negatives", type=float, default=d.itm_hard_negatives,
                    help="share of ITM negatives from the pair's own image (1 grounds best: "
-                        "docs/results.md)")
+                        "docs/experiment-log.md, H9)")
     p.add_argument("--ot-weight", type=float, default=d.ot_weight)
     p.add_argument("--detector-steps", type=int, default=d.detector_steps)
     p.add_argument("--domain-detector-steps", type=int, default=d.domain_detector_steps)

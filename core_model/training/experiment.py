@@ -74,7 +74,7 @@ class ExperimentConfig:
     domain_detector_steps: int = 300  # its fine-tuning on one domain's train split
     pretrain_steps: int = 1_500
     # Matching alone, every negative from the pair's own image, no OT: the recipe that teaches
-    # grounding here (docs/results.md, H9). UNITER's four tasks, as Table II first ran them:
+    # grounding here (docs/experiment-log.md, H9). UNITER's four tasks, as Table II first ran them:
     # pretrain_mix {"itm": 2, "mlm": 2, "mrfr": 1, "mrc": 1}, itm_hard_negatives 0.5, ot_weight 0.1.
     pretrain_mix: dict[str, float] = field(default_factory=lambda: {"itm": 1})
     itm_hard_negatives: float = 1.0

@@ -116,7 +116,7 @@ class PlaceHeads(torch.nn.Module):
     two is what "in the upper left box" asks for, but that match is a product of two features a
     model that has not learnt them does not carry: a saddle. Trained on swapped-box pairs alone,
     the demo model that came before these heads stays at log 2; with these two first-order
-    targets it leaves it within 300 steps (docs/results.md). The heads are not part of the
+    targets it leaves it within 300 steps (docs/experiment-log.md). The heads are not part of the
     checkpoint's model."""
 
     def __init__(self, hidden_size: int, num_places: int):
