@@ -47,7 +47,8 @@ PREDATES = {"bucket_pool": 0}
 
 @dataclass
 class TrainConfig:
-    """Table I of the paper; warm-up and clipping as UNITER's fine-tuning configs (notes §5)."""
+    """Table I of the paper; warm-up and clipping as UNITER's fine-tuning configs (its
+    referring-expression run clips at 2.0 and warms up for 1.5k of its 24k steps)."""
 
     steps: int = 20_000
     batch_size: int = 8
@@ -115,7 +116,7 @@ class PlaceHeads(torch.nn.Module):
     two is what "in the upper left box" asks for, but that match is a product of two features a
     model that has not learnt them does not carry: a saddle. Trained on swapped-box pairs alone,
     the demo model that came before these heads stays at log 2; with these two first-order
-    targets it leaves it within 300 steps (docs/results.md). The heads are not part of the
+    targets it leaves it within 300 steps (docs/experiment-log.md). The heads are not part of the
     checkpoint's model."""
 
     def __init__(self, hidden_size: int, num_places: int):
