@@ -58,7 +58,7 @@ def main() -> None:
         pick = np.unique(np.linspace(0, len(every) - 1, min(args.samples, len(every))).round())
         preds = [every[int(i)] for i in pick]
         regions = [len(dataset.regions[r["image_file"]].boxes) for r in preds]
-        pieces = [len(scorer.tokenizer.encode(r["instruction"], scorer.config.max_text_len))
+        pieces = [len(scorer.tokenizer.tokenize(r["instruction"], scorer.config.max_text_len))
                   for r in preds]
         print(f"model: {which}; torch threads {torch.get_num_threads()}")
         images = len({r["image_file"] for r in preds})

@@ -40,7 +40,7 @@ def cpu_name() -> str:
 def paths(scorer: Scorer, scene: Scene, text: str) -> dict:
     """name -> a function that scores the scene once and returns p [N]."""
     model, prepared = scorer.model, scorer.prepare(scene)
-    ids = scorer.tokenizer.encode(text).ids
+    ids = scorer.tokenizer.tokenize(text).ids
     n = len(scene)
     batch = scene_batch(ids, prepared.regions, prepared.region_loc, range(n),
                         regions_encoded=True)
@@ -109,7 +109,7 @@ def bench(name: str, scorer: Scorer, scene: Scene, rounds: int) -> None:
     base = np.median(times["per-candidate loop (paper)"])
     batched = np.median(times["one batch, before the shortcuts"])
     cfg = scorer.config
-    length = len(scorer.tokenizer.encode(TEXT)) + 1 + len(scene)
+    length = len(scorer.tokenizer.tokenize(TEXT)) + 1 + len(scene)
     print(f"\n### {name}: N = {len(scene)}, L = {length}\n")
     print("| path | ms per scene (median) | vs loop | vs batch before | GFLOP | GFLOP/s | "
           "max abs dp vs loop |")

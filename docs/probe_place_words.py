@@ -16,7 +16,7 @@ import argparse
 import numpy as np
 import torch
 
-from core_model.data.dataset import MLUFIDataset, encode_all
+from core_model.data.dataset import MLUFIDataset, tokenize_all
 from core_model.data.synth.grammar import swap_place
 from core_model.model.checkpoint import load_checkpoint
 from core_model.model.model import TargetDependentUniter
@@ -42,7 +42,7 @@ def main() -> None:
             chosen.append(i)
             swapped.append(swap[0])
     before = predict(model, ds)[chosen]
-    ids = encode_all(swapped, tokenizer, model.config.max_text_len, "swapped")
+    ids = tokenize_all(swapped, tokenizer, model.config.max_text_len, "swapped")
     ds.token_ids = list(ds.token_ids)
     for i, token_ids in zip(chosen, ids, strict=True):
         ds.token_ids[i] = token_ids

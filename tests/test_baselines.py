@@ -44,7 +44,7 @@ def test_late_fusion_never_lets_the_transformer_see_the_target(tokenizer):
     model = build_model(micro_config(architecture="late-fusion")).eval()
     scorer = Scorer(model, tokenizer)
     prepared = scorer.prepare(random_scene(5, 32))
-    ids = tokenizer.encode("grab the cup").ids
+    ids = tokenizer.tokenize("grab the cup").ids
     a = scene_batch(ids, prepared.regions, prepared.region_loc, [0], regions_encoded=True)
     b = scene_batch(ids, prepared.regions, prepared.region_loc, [3], regions_encoded=True)
     assert torch.equal(model.encode(a)[0], model.encode(b)[0])

@@ -22,7 +22,7 @@ def categories(*args, **kwargs):
 
 @pytest.fixture()
 def plain(tokenizer):
-    return tokenizer.encode("grab the red cup")
+    return tokenizer.tokenize("grab the red cup")
 
 
 def test_nothing_special_is_an_other_comprehension_error(plain):
@@ -31,10 +31,10 @@ def test_nothing_special_is_an_other_comprehension_error(plain):
 
 
 def test_a_word_split_into_pieces_or_unknown_is_oov(tokenizer):
-    enc = tokenizer.encode("grab the white rectangle small box")
+    enc = tokenizer.tokenize("grab the white rectangle small box")
     out = suggest(prediction(), GT, [0.3, 0.9, 0.1, 0.05], enc, GT)
     assert out[0].category == "OOV" and '"rectangle"' in out[0].reason and "##" in out[0].reason
-    unk = tokenizer.encode("grab the 🍾 please")
+    unk = tokenizer.tokenize("grab the 🍾 please")
     assert categories(prediction(), GT, [0.3, 0.9, 0.1, 0.05], unk, GT) == ["OOV"]
 
 
@@ -79,7 +79,7 @@ def test_two_objects_close_in_p_or_a_location_that_does_not_settle_is_ambiguous(
     out = suggest(prediction(), GT, [0.52, 0.58, 0.1, 0.05], plain, GT)
     assert out[0].category == "AE" and "r1 and r0" in out[0].reason
     # far apart in p, but the location phrase leaves both accepted
-    where = tokenizer.encode("grab the red cup in the upper left box")
+    where = tokenizer.tokenize("grab the red cup in the upper left box")
     assert categories(prediction(), GT, [0.55, 0.95, 0.1, 0.05], where, GT) == ["AE"]
     assert categories(prediction(), GT, [0.55, 0.95, 0.1, 0.05], plain, GT) == ["OCE"]
     # a flat scene, where every object is as likely, is not two objects
@@ -93,7 +93,7 @@ def test_two_objects_close_in_p_or_a_location_that_does_not_settle_is_ambiguous(
 def test_every_matching_category_is_listed_most_specific_first(tokenizer):
     thin = np.array([100, 100, 106, 160], np.float32)
     gt = np.concatenate([[thin], GT[1:]])
-    enc = tokenizer.encode("grab the rectangle in the upper left box")
+    enc = tokenizer.tokenize("grab the rectangle in the upper left box")
     out = categories(prediction(target=thin), gt, [0.55, 0.6, 0.1, 0.05], enc, gt)
     assert out == ["IVI", "OOV", "AE"] == [c for c in ORDER if c in out]
     assert set(ORDER) | {"OCE"} == set(CATEGORIES)

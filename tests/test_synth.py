@@ -195,7 +195,7 @@ def test_planted_causes_are_true_and_a_minority(data):
         small = min(b["width"], b["height"]) <= IVI_MIN_SIDE or \
             b["width"] * b["height"] <= IVI_MAX_AREA
         assert (info["planted"] == "IVI") == small or info["planted"] == "AE", text
-        split = [w.text for w in tok.encode(text).oov_words]
+        split = [w.text for w in tok.tokenize(text).oov_words]
         if info["planted"] == "OOV":
             assert split, text
         elif info["planted"] is None:

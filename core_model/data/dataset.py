@@ -85,7 +85,7 @@ def detect_regions(record: ImageRecord, seed: int = 0, features_dir: Path | None
     return det.boxes, det.scores, None
 
 
-def encode_all(texts: list[str], tokenizer: InstructionTokenizer, max_len: int,
+def tokenize_all(texts: list[str], tokenizer: InstructionTokenizer, max_len: int,
                where: str) -> list[list[int]]:
     """Word-piece ids of many instructions, with one warning for all the truncated ones."""
     cache: dict[str, list[int]] = {}
@@ -94,7 +94,7 @@ def encode_all(texts: list[str], tokenizer: InstructionTokenizer, max_len: int,
         if text not in cache:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                encoding = tokenizer.encode(text, max_len)
+                encoding = tokenizer.tokenize(text, max_len)
             cache[text] = encoding.ids
             truncated += encoding.truncated
     if truncated:
@@ -208,7 +208,7 @@ class MLUFIDataset(torch.utils.data.Dataset):
                                          leave=False)}
         self.context_slots = {name: context_slots(len(r.boxes), context_fraction, seed, name)
                               for name, r in self.regions.items()}
-        self.token_ids = encode_all([s.instruction for s in self.samples], tokenizer,
+        self.token_ids = tokenize_all([s.instruction for s in self.samples], tokenizer,
                                     config.max_text_len, f"{root} {split}")
         self.pad_id = tokenizer.pad_id
         self.regions_encoded = False

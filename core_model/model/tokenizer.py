@@ -119,7 +119,7 @@ class InstructionTokenizer:
         start = self._hf.convert_tokens_to_ids("!")
         return range(start if start != self._hf.unk_token_id else 0, self.vocab_size)
 
-    def encode(self, text: str, max_len: int | None = None) -> Encoding:
+    def tokenize(self, text: str, max_len: int | None = None) -> Encoding:
         """[CLS] pieces [SEP], truncated to `max_len` pieces with a warning, never an error."""
         if not isinstance(text, str):
             raise TokenizerError(f"an instruction must be a string, not {type(text).__name__}")

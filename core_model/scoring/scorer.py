@@ -142,7 +142,7 @@ class Scorer:
         prepared = scene if isinstance(scene, PreparedScene) else self.prepare(scene)
         encoding = (instruction if isinstance(instruction, Encoding)
                     else self.tokenizer.check_readable(
-                        self.tokenizer.encode(instruction, self.config.max_text_len)))
+                        self.tokenizer.tokenize(instruction, self.config.max_text_len)))
         n = prepared.region_loc.shape[0]
         layout = Layout(len(encoding), n)
         chunk = self.chunk_size(layout.length)

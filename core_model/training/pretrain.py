@@ -122,9 +122,9 @@ class PretrainCorpus:
                     if positive is None:
                         continue
                     for text in obj.instructions:
-                        self.pairs.append(Pair(key, tokenizer.encode(text).ids, positive))
+                        self.pairs.append(Pair(key, tokenizer.tokenize(text).ids, positive))
                 for text in record.extra.get("descriptions") or []:
-                    self.pairs.append(Pair(key, tokenizer.encode(text).ids,
+                    self.pairs.append(Pair(key, tokenizer.tokenize(text).ids,
                                            int(rng.integers(len(boxes))), referred=False))
         if not self.pairs:
             raise CheckpointError("the pretraining corpus is empty: no train split with "

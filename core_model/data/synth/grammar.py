@@ -188,11 +188,11 @@ class Grammar:
 
     # --- the tokenizer's view -----------------------------------------------------------------
     def oov_words(self, text: str) -> list[str]:
-        return [w.text for w in self.tok.encode(text).oov_words]
+        return [w.text for w in self.tok.tokenize(text).oov_words]
 
     def _word_oov(self, word: str) -> bool:
         if word not in self._oov_cache:
-            self._oov_cache[word] = bool(self.tok.encode(word).oov_words)
+            self._oov_cache[word] = bool(self.tok.tokenize(word).oov_words)
         return self._oov_cache[word]
 
     # --- planning ----------------------------------------------------------------------------
