@@ -200,7 +200,7 @@ def test_session_scores_exactly_what_the_scorer_scores(scorer):
     session = Session(scorer)
     scene = small_scene()
     session.load(scene, "s")
-    result = session.score("grab the red bottle")
+    result = session.rescore("grab the red bottle")
     ref = scorer.score(scene, "grab the red bottle", attention=True)
     np.testing.assert_allclose(result.probs, ref.probs, atol=1e-6)
     assert session.selected == ref.best
@@ -210,7 +210,7 @@ def test_session_scores_exactly_what_the_scorer_scores(scorer):
 def test_attention_views_are_core_model_attention(scorer, layer, head):
     session = Session(scorer)
     session.load(small_scene(), "s")
-    result = session.score("pick up the blue can")
+    result = session.rescore("pick up the blue can")
     options = ViewOptions(layer=layer, head=head, word=2)
     k = 1
     views = attention_views(result, k, options)   # maps computed on request, for k alone
@@ -225,7 +225,7 @@ def test_attention_views_are_core_model_attention(scorer, layer, head):
 def test_a_click_selects_the_box_under_it_and_a_miss_keeps_the_selection(scorer):
     session = Session(scorer)
     ld = session.load(small_scene(), "s")
-    session.score("grab the box")
+    session.rescore("grab the box")
     x, y = 60 * ld.display.scale, 60 * ld.display.scale   # inside boxes 0 and 1: 1 is smaller
     assert session.pick_at(x, y) == 1 and session.selected == 1
     assert session.pick_at(ld.display.width - 1, 5) is None   # no box there
@@ -236,9 +236,9 @@ def test_a_click_selects_the_box_under_it_and_a_miss_keeps_the_selection(scorer)
 def test_an_empty_instruction_clears_the_scores_instead_of_showing_stale_ones(scorer):
     session = Session(scorer)
     session.load(small_scene(), "s")
-    session.score("grab the box")
+    session.rescore("grab the box")
     with pytest.raises(EmptyInstructionError):
-        session.score("   ")
+        session.rescore("   ")
     assert session.result is None
     canvas = session.canvas()          # still drawable: grey boxes, no probabilities
     assert canvas.shape[0] == session.loaded.display.height
@@ -247,7 +247,7 @@ def test_an_empty_instruction_clears_the_scores_instead_of_showing_stale_ones(sc
 def test_canvas_size_does_not_change_when_a_word_is_picked(scorer):
     session = Session(scorer)
     session.load(small_scene(), "s")
-    session.score("grab the box")
+    session.rescore("grab the box")
     plain = session.canvas()
     session.options.word = 1
     tinted = session.canvas()

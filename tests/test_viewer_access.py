@@ -132,8 +132,8 @@ def test_typing_fast_shows_only_the_last_instructions_ranking(server, scorer):
     queue = ScoringQueue(workers=1)
     page = make_page(server, scorer)
     page.scoring = queue
-    score = page.session.score
-    page.session.score = lambda text: (time.sleep(0.5), score(text))[1]   # a slow model
+    rescore = page.session.rescore
+    page.session.rescore = lambda text: (time.sleep(0.5), rescore(text))[1]   # a slow model
     shown = []
     redraw = page.redraw
     page.redraw = lambda: (shown.append((time.perf_counter(), page.session.instruction)),

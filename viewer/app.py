@@ -145,7 +145,7 @@ class InteractivePage:
         with self.lock:
             t0 = time.perf_counter()
             try:
-                result = self.session.score(text)
+                result = self.session.rescore(text)
                 if version is not None and version != self.typed:
                     return
                 self.attention.set_words(result.encoding)

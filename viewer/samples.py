@@ -86,7 +86,7 @@ class SampleView:
         if s.loaded is None or s.loaded.name != prediction["image_file"]:
             s.load(self.source.scene(prediction), prediction["image_file"])
         if s.result is None or s.instruction != prediction["instruction"]:
-            s.score(prediction["instruction"])   # a pair's two samples share one scoring
+            s.rescore(prediction["instruction"])   # a pair's two samples share one scoring
         s.pick(int(prediction["cand_idx"]))
         self.prediction = prediction
 

@@ -94,7 +94,7 @@ class Session:
         self.result, self.picked, self.options.word = None, None, None
         return self.loaded
 
-    def score(self, instruction: str) -> ScoreResult:
+    def rescore(self, instruction: str) -> ScoreResult:
         """Rescore for a new instruction (EmptyInstructionError etc. propagate, clearing the
         scores so stale probabilities are never shown for a different text)."""
         self.instruction = instruction
