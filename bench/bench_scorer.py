@@ -25,6 +25,7 @@ import torch
 from core_model import InstructionTokenizer, Scene, Scorer, TargetDependentUniter, make_config
 from core_model.data.scene import load_image
 from core_model.model.batching import scene_batch
+from core_model.model.layout import SequenceLayout
 from viewer.regions import EXAMPLE_IMAGE, EXAMPLE_REGIONS, load_regions
 
 TEXT = "please grab the small red bottle standing between the two blue cans in the upper left box"
@@ -109,7 +110,7 @@ def bench(name: str, scorer: Scorer, scene: Scene, rounds: int) -> None:
     base = np.median(times["per-candidate loop (paper)"])
     batched = np.median(times["one batch, before the shortcuts"])
     cfg = scorer.config
-    length = len(scorer.tokenizer.tokenize(TEXT)) + 1 + len(scene)
+    length = SequenceLayout(len(scorer.tokenizer.tokenize(TEXT)), len(scene)).length
     print(f"\n### {name}: N = {len(scene)}, L = {length}\n")
     print("| path | ms per scene (median) | vs loop | vs batch before | GFLOP | GFLOP/s | "
           "max abs dp vs loop |")

@@ -66,7 +66,7 @@ def quadrant_probe(model: TargetDependentUniter, ds: MLUFIDataset) -> dict[str, 
     halves = []
     for idx in ds.eval_batches(256):
         batch = ds.collate(idx)
-        target = batch.input_ids.shape[1]
+        target = batch.layout.target
         vectors["input"].append(model.embed(batch)[0][:, target])
         vectors["last layer"].append(model.encode(batch)[0][:, target])
         box = batch.region_loc[batch.target_index]

@@ -203,7 +203,7 @@ def log_scene(rec: rr.RecordingStream, cache: SceneCache, boxes: np.ndarray, pro
 
 def log_attention(rec: rr.RecordingStream, result: ScoreResult, cand: int) -> None:
     attn, layout = result.attention_of(cand), result.layout
-    words = attn[:, :, :layout.text_len, layout.regions]
+    words = attn[:, :, layout.text, layout.context]
     rec.log(bp.ATTENTION, rr.Tensor(words.astype(np.float16), dim_names=bp.DIM_NAMES))
     rows = list(result.encoding.pieces)
     cols = [f"r{k}" for k in range(layout.num_regions)]

@@ -50,9 +50,9 @@ def attention_views(result: ScoreResult, candidate: int, options: ViewOptions) -
     """What the page shows of one candidate's sequence, for the chosen layer and head."""
     layout = result.layout
     matrix = select(result.attention_of(candidate), options.layer, options.head)
-    return AttentionViews(matrix=matrix, target_words=matrix[layout.target, :layout.text_len],
+    return AttentionViews(matrix=matrix, target_words=matrix[layout.target, layout.text],
                           word_regions=None if options.word is None
-                          else matrix[options.word, layout.regions])
+                          else matrix[options.word, layout.context])
 
 
 def candidate_at(boxes: np.ndarray, x: float, y: float) -> int | None:

@@ -220,7 +220,7 @@ class AttentionPanel:
             self.matrix.image = BLANK
             return
         views = attention_views(result, candidate, self.options)
-        layout, pieces = result.layout, result.encoding.pieces
+        layout, pieces, labels = result.layout, result.encoding.pieces, result.labels
         self.caption.content = text_html(
             f"Candidate <b>region {candidate}</b> (p={result.probs[candidate]:.4f}) as the "
             f"target; layer <b>{self.options.layer}</b>, head <b>{self.options.head}</b>. "
@@ -235,9 +235,8 @@ class AttentionPanel:
         else:
             w = self.options.word
             self.word_regions.content = bars_html(
-                [f"region {k}" for k in range(layout.num_regions)], views.word_regions,
+                labels[layout.context], views.word_regions,
                 "tdu-w2r", f"{esc(pieces[w])} (piece {w}) &rarr; regions")
-        blocks = (layout.text_len, layout.text_len + 1)
-        self.matrix.image = render.heatmap(views.matrix, result.labels, result.labels,
-                                           blocks=blocks,
-                                           highlight=layout.regions.start + candidate)
+        self.matrix.image = render.heatmap(views.matrix, labels, labels,
+                                           blocks=(layout.target, layout.context.start),
+                                           highlight=layout.region(candidate))

@@ -1,6 +1,7 @@
 """Target-dependent UNITER (Ishikawa & Sugiura, 2021), the whole model in one file.
 
-Sequence: [CLS] w1 .. wT [SEP] | target candidate | context region 1 .. N
+Sequence: [CLS] w1 .. wT [SEP] | target candidate | context region 1 .. N, its positions named
+by `Batch.layout` (layout.py).
 Token types: 0 text, 2 target, 1 context: the encoder has no positions on regions, so the type
 is what tells the target candidate from the same region in the context list.
 Regions arrive once per unique region of the batch (`regions`, `region_loc`) and are gathered
@@ -17,6 +18,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .config import ModelConfig
+from .layout import SequenceLayout
 from .region_encoder import build_region_encoder
 
 TEXT_TYPE, CONTEXT_TYPE, TARGET_TYPE = 0, 1, 2
@@ -48,6 +50,11 @@ class Batch:
     @property
     def size(self) -> int:
         return int(self.input_ids.shape[0])
+
+    @property
+    def layout(self) -> SequenceLayout:
+        """The positions of every sequence in the batch (batch offsets: padding included)."""
+        return SequenceLayout(int(self.input_ids.shape[1]), int(self.context_index.shape[1]))
 
 
 @dataclass
@@ -323,8 +330,8 @@ class TargetDependentUniter(nn.Module):
 
     def embed(self, batch: Batch, features: torch.Tensor | None = None
               ) -> tuple[torch.Tensor, torch.Tensor]:
-        """The input sequence [B, T + 1 + N, H] and its key mask [B, L]. `features` [R, D]
-        replaces the region encoder's output (pretraining masks some of them)."""
+        """The input sequence [B, T + 1 + N, H] in `batch.layout` and its key mask [B, L].
+        `features` [R, D] replaces the region encoder's output (pretraining masks some)."""
         types = self.token_type.weight
         text = self.text_embedder(batch.input_ids, types[TEXT_TYPE])
         if features is None:
@@ -348,16 +355,17 @@ class TargetDependentUniter(nn.Module):
         reads one token, and it skips most of the last layer's work. `maps_of`: the attention
         returned is of these sequences only, [len, heads, L, L] per layer."""
         x, key_mask = self.embed(batch, features)
+        layout = batch.layout
         biases = [None] * len(self.layers)
         if self.geometry_bias is not None:
             order = torch.cat([batch.target_index[:, None], batch.context_index], dim=1)
-            biases = (self.geometry_bias.of_scene(batch.region_loc, order, batch.input_ids.shape[1])
+            biases = (self.geometry_bias.of_scene(batch.region_loc, order, layout.text_len)
                       if batch.one_scene else
-                      self.geometry_bias(batch.region_loc[order], batch.input_ids.shape[1]))
+                      self.geometry_bias(batch.region_loc[order], layout.text_len))
         attentions = []
         last = len(self.layers) - 1
         # a scene's candidates differ only at the target token until the first layer mixes it in
-        shared = (batch.input_ids.shape[1] if batch.one_scene and x.shape[0] > 1
+        shared = (layout.target if batch.one_scene and x.shape[0] > 1
                   and not self.training else None)   # dropout would make the rows differ
         for i, (layer, bias) in enumerate(zip(self.layers, biases, strict=True)):
             x, probs = layer(x, key_mask, bias, only if i == last else None,
@@ -366,26 +374,26 @@ class TargetDependentUniter(nn.Module):
                 attentions.append(probs)
         return x, key_mask, tuple(attentions) if attentions else None
 
-    def head_token(self, text_len: int) -> int:
+    def head_token(self, layout: SequenceLayout) -> int:
         """The position the head reads: [CLS], or the target token right after the text."""
-        return 0 if self.config.head_source == "cls" else text_len
+        return 0 if self.config.head_source == "cls" else layout.target
 
-    def head(self, hidden: torch.Tensor, text_len: int) -> torch.Tensor:
+    def head(self, hidden: torch.Tensor, layout: SequenceLayout) -> torch.Tensor:
         """Two-way logits from the pooled [CLS] (or the target token): the ITM head in
         pretraining, the MLU-FI classifier in fine-tuning."""
-        return self.classifier(torch.tanh(self.pooler(hidden[:, self.head_token(text_len)])))
+        return self.classifier(torch.tanh(self.pooler(hidden[:, self.head_token(layout)])))
 
     def forward(self, batch: Batch, output_attentions: bool = False,
                 output_hidden: bool = False, maps_of: torch.Tensor | None = None
                 ) -> ModelOutput:
         """`maps_of`: sequences whose whole attention maps to return while every sequence keeps
         the shortcuts (the viewer draws one candidate's maps of a scene it scores)."""
-        text_len = batch.input_ids.shape[1]
+        layout = batch.layout
         if output_attentions or output_hidden:
             x, key_mask, attentions = self.encode(batch, output_attentions=output_attentions)
-            logits = self.head(x, text_len)
+            logits = self.head(x, layout)
         else:   # only the head's token through the last layer
-            x, key_mask, attentions = self.encode(batch, only=self.head_token(text_len),
+            x, key_mask, attentions = self.encode(batch, only=self.head_token(layout),
                                                   maps_of=maps_of)
             logits = self.classifier(torch.tanh(self.pooler(x[:, 0])))
         loss = (F.cross_entropy(logits.float(), batch.labels)

@@ -1,37 +1,17 @@
 """Reading attention maps: layer/head selection, rollout, and the word <-> region blocks.
 
 All functions take one candidate's maps `attn` [layers, heads, L, L] (rows: queries, columns:
-keys, each row a softmax over keys) plus the sequence layout.
+keys, each row a softmax over keys) plus its SequenceLayout (core_model/model/layout.py).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
+
+from ..model.layout import SequenceLayout
 
 Layer = int | str   # an index, "mean" or "rollout"
 Head = int | str    # an index or "mean"
-
-
-@dataclass(frozen=True)
-class Layout:
-    """Where things sit in a candidate's sequence of length text_len + 1 + num_regions."""
-
-    text_len: int
-    num_regions: int
-
-    @property
-    def target(self) -> int:
-        return self.text_len
-
-    @property
-    def regions(self) -> slice:
-        return slice(self.text_len + 1, self.text_len + 1 + self.num_regions)
-
-    @property
-    def length(self) -> int:
-        return self.text_len + 1 + self.num_regions
 
 
 def rollout(attn: np.ndarray, head: Head = "mean") -> np.ndarray:
@@ -65,19 +45,19 @@ def _head(a: np.ndarray, head: Head, axis: int = 0) -> np.ndarray:
     return np.take(a, int(head), axis=axis)
 
 
-def word_to_regions(attn: np.ndarray, layout: Layout, layer: Layer = "mean",
+def word_to_regions(attn: np.ndarray, layout: SequenceLayout, layer: Layer = "mean",
                     head: Head = "mean") -> np.ndarray:
     """[text_len, num_regions]: how much each word piece (query) attends to each context region."""
-    return select(attn, layer, head)[:layout.text_len, layout.regions]
+    return select(attn, layer, head)[layout.text, layout.context]
 
 
-def region_to_words(attn: np.ndarray, layout: Layout, layer: Layer = "mean",
+def region_to_words(attn: np.ndarray, layout: SequenceLayout, layer: Layer = "mean",
                     head: Head = "mean") -> np.ndarray:
     """[num_regions, text_len]: how much each context region (query) attends to each piece."""
-    return select(attn, layer, head)[layout.regions, :layout.text_len]
+    return select(attn, layer, head)[layout.context, layout.text]
 
 
-def target_to_words(attn: np.ndarray, layout: Layout, layer: Layer = "mean",
+def target_to_words(attn: np.ndarray, layout: SequenceLayout, layer: Layer = "mean",
                     head: Head = "mean") -> np.ndarray:
     """[text_len]: the target candidate's attention over the word pieces."""
-    return select(attn, layer, head)[layout.target, :layout.text_len]
+    return select(attn, layer, head)[layout.target, layout.text]

@@ -12,9 +12,9 @@ import torch
 from ..data.scene import Scene, SceneError, crop_regions
 from ..model.backbone import VisionBackbone, attached_backbone
 from ..model.batching import scene_batch
+from ..model.layout import SequenceLayout
 from ..model.model import TargetDependentUniter
 from ..model.tokenizer import Encoding, InstructionTokenizer
-from .attention import Layout
 
 # Activations a forward may hold at once, per chunk of candidates: 300 regions (the most a
 # Scene takes) score in a few hundred MB instead of one batch of several GB.
@@ -36,8 +36,7 @@ class ScoreResult:
     encoding: Encoding
     probs: np.ndarray                 # [N] p(target) of every region as the candidate
     logits: np.ndarray                # [N, 2]
-    labels: list[str]                 # one per sequence position
-    layout: Layout
+    layout: SequenceLayout            # every candidate's sequence: the scene_batch layout
     attention: np.ndarray | None = None  # [N, layers, heads, L, L], with attention=True
     maps: dict[int, np.ndarray] = field(default_factory=dict)  # candidate -> [layers, heads, L, L]
     compute_maps: Callable[[list[int]], dict[int, np.ndarray]] | None = field(default=None,
@@ -54,16 +53,17 @@ class ScoreResult:
             self.maps.update(self.compute_maps([candidate]))
         return self.maps[candidate]
 
+    @property
+    def labels(self) -> list[str]:
+        """A name for every sequence position: word pieces, [TARGET], region k."""
+        return self.layout.labels(self.encoding.pieces)
+
     def ranked(self) -> list[int]:
         return [int(i) for i in np.argsort(-self.probs, kind="stable")]
 
     @property
     def best(self) -> int:
         return int(np.argmax(self.probs))
-
-
-def position_labels(encoding: Encoding, num_regions: int) -> list[str]:
-    return list(encoding.pieces) + ["[TARGET]"] + [f"region {k}" for k in range(num_regions)]
 
 
 class Scorer:
@@ -144,7 +144,7 @@ class Scorer:
                     else self.tokenizer.check_readable(
                         self.tokenizer.tokenize(instruction, self.config.max_text_len)))
         n = prepared.region_loc.shape[0]
-        layout = Layout(len(encoding), n)
+        layout = SequenceLayout(text_len=len(encoding), num_regions=n)
         chunk = self.chunk_size(layout.length)
         if attention is True and self._map_bytes(layout.length) * n > MEMORY_BUDGET_BYTES:
             raise ValueError(f"the attention maps of all {n} candidates would take "
@@ -177,7 +177,7 @@ class Scorer:
         return ScoreResult(
             instruction=encoding.text, encoding=encoding,
             probs=logit.softmax(-1)[:, 1].numpy(), logits=logit.numpy(),
-            labels=position_labels(encoding, n), layout=layout,
+            layout=layout,
             attention=torch.cat(full).numpy() if attention is True else None, maps=maps,
             compute_maps=compute_maps if self.config.architecture == "td-uniter" else None)
 

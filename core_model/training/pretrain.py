@@ -302,10 +302,11 @@ def task_loss(model: Pretrainer, corpus: PretrainCorpus, task: str, chosen: list
             labels.append(int(positive))
         batch = pair_batch(corpus, triples)
         hidden, key_mask, _ = backbone.encode(batch)
-        t = batch.input_ids.shape[1]
-        logits = backbone.head(hidden, t)
+        layout = batch.layout
+        logits = backbone.head(hidden, layout)
         target = torch.tensor(labels)
-        distance = ot_distance(hidden[:, :t], hidden[:, t:], batch.text_mask, key_mask[:, t:])
+        distance = ot_distance(hidden[:, layout.text], hidden[:, layout.image], batch.text_mask,
+                               key_mask[:, layout.image])
         sign = torch.where(target == 1, 1.0, -1.0)
         return F.cross_entropy(logits.float(), target) + cfg.ot_weight * (sign * distance).mean()
 
@@ -327,7 +328,7 @@ def task_loss(model: Pretrainer, corpus: PretrainCorpus, task: str, chosen: list
                                               corpus.random_ids, corpus.mask_id, gen)
         hidden, _, _ = backbone.encode(batch)
         picked = labels >= 0
-        text = hidden[:, :labels.shape[1]]
+        text = hidden[:, batch.layout.text]
         return F.cross_entropy(model.mlm_logits(text[picked]).float(), labels[picked])
 
     slots = mask_regions(batch.context_mask, cfg.mask_prob, gen)
@@ -337,8 +338,7 @@ def task_loss(model: Pretrainer, corpus: PretrainCorpus, task: str, chosen: list
     keep[masked_regions] = 0
     features = features * keep + (1 - keep) * model.heads.region_mask.to(features.dtype)
     hidden, _, _ = backbone.encode(batch, features=features)
-    t = batch.input_ids.shape[1]
-    at_slots = hidden[:, t + 1:][slots]
+    at_slots = hidden[:, batch.layout.context][slots]
     keys = [p.image for p in chosen]   # pair_batch laid the regions out in this order
     if task == "mrfr":
         if backbone.config.region_features == "cnn":

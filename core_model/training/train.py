@@ -174,7 +174,7 @@ def train_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: 
         loss = out.loss
         if place is not None:
             heads, labels = place
-            place_loss = heads.loss(out.hidden[:, batch.input_ids.shape[1]], labels[:, 0],
+            place_loss = heads.loss(out.hidden[:, batch.layout.target], labels[:, 0],
                                     labels[:, 1])
             loss = loss + cfg.place_aux * place_loss
     optimizer.zero_grad(set_to_none=True)
