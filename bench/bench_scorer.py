@@ -25,6 +25,7 @@ import torch
 from core_model import InstructionTokenizer, Scene, Scorer, TargetDependentUniter, make_config
 from core_model.data.scene import load_image
 from core_model.model.batching import scene_batch
+from core_model.model.layout import SequenceLayout
 from viewer.regions import EXAMPLE_IMAGE, EXAMPLE_REGIONS, load_regions
 
 TEXT = "please grab the small red bottle standing between the two blue cans in the upper left box"
@@ -40,7 +41,7 @@ def cpu_name() -> str:
 def paths(scorer: Scorer, scene: Scene, text: str) -> dict:
     """name -> a function that scores the scene once and returns p [N]."""
     model, prepared = scorer.model, scorer.prepare(scene)
-    ids = scorer.tokenizer.encode(text).ids
+    ids = scorer.tokenizer.tokenize(text).ids
     n = len(scene)
     batch = scene_batch(ids, prepared.regions, prepared.region_loc, range(n),
                         regions_encoded=True)
@@ -109,7 +110,7 @@ def bench(name: str, scorer: Scorer, scene: Scene, rounds: int) -> None:
     base = np.median(times["per-candidate loop (paper)"])
     batched = np.median(times["one batch, before the shortcuts"])
     cfg = scorer.config
-    length = len(scorer.tokenizer.encode(TEXT)) + 1 + len(scene)
+    length = SequenceLayout(len(scorer.tokenizer.tokenize(TEXT)), len(scene)).length
     print(f"\n### {name}: N = {len(scene)}, L = {length}\n")
     print("| path | ms per scene (median) | vs loop | vs batch before | GFLOP | GFLOP/s | "
           "max abs dp vs loop |")

@@ -16,7 +16,7 @@ import argparse
 import numpy as np
 import torch
 
-from core_model.data.dataset import MLUFIDataset, encode_all
+from core_model.data.dataset import MLUFIDataset, tokenize_all
 from core_model.data.synth.grammar import swap_place
 from core_model.model.checkpoint import load_checkpoint
 from core_model.model.model import TargetDependentUniter
@@ -43,7 +43,7 @@ def main() -> None:
             chosen.append(i)
             swapped.append(swap[0])
     before = predict(model, ds)[chosen]
-    ids = encode_all(swapped, tokenizer, model.config.max_text_len, "swapped")
+    ids = tokenize_all(swapped, tokenizer, model.config.max_text_len, "swapped")
     ds.token_ids = list(ds.token_ids)
     for i, token_ids in zip(chosen, ids, strict=True):
         ds.token_ids[i] = token_ids
@@ -67,7 +67,7 @@ def quadrant_probe(model: TargetDependentUniter, ds: MLUFIDataset) -> dict[str, 
     halves = []
     for idx in ds.eval_batches(256):
         batch = ds.collate(idx)
-        target = batch.input_ids.shape[1]
+        target = batch.layout.target
         vectors["input"].append(model.embed(batch)[0][:, target])
         vectors["last layer"].append(model.encode(batch)[0][:, target])
         box = batch.region_loc[batch.target_index]

@@ -50,9 +50,9 @@ def attention_views(result: ScoreResult, candidate: int, options: ViewOptions) -
     """What the page shows of one candidate's sequence, for the chosen layer and head."""
     layout = result.layout
     matrix = select(result.attention_of(candidate), options.layer, options.head)
-    return AttentionViews(matrix=matrix, target_words=matrix[layout.target, :layout.text_len],
+    return AttentionViews(matrix=matrix, target_words=matrix[layout.target, layout.text],
                           word_regions=None if options.word is None
-                          else matrix[options.word, layout.regions])
+                          else matrix[options.word, layout.context])
 
 
 def candidate_at(boxes: np.ndarray, x: float, y: float) -> int | None:
@@ -94,7 +94,7 @@ class Session:
         self.result, self.picked, self.options.word = None, None, None
         return self.loaded
 
-    def score(self, instruction: str) -> ScoreResult:
+    def rescore(self, instruction: str) -> ScoreResult:
         """Rescore for a new instruction (EmptyInstructionError etc. propagate, clearing the
         scores so stale probabilities are never shown for a different text)."""
         self.instruction = instruction
