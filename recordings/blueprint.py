@@ -9,6 +9,8 @@ from __future__ import annotations
 import rerun as rr
 import rerun.blueprint as rrb
 
+from drawing.palette import ATTENTION_COLORMAP
+
 TIMELINE = "sample"
 SCENE = "sample/scene"
 IMAGE = "sample/scene/image"
@@ -40,7 +42,7 @@ def blueprint() -> rrb.Blueprint:
                 indices=[rr.TensorDimensionIndexSelection(0, 0),
                          rr.TensorDimensionIndexSelection(1, 0)],
                 slider=[0, 1]),
-            scalar_mapping=rrb.TensorScalarMapping(colormap="inferno")),
+            scalar_mapping=rrb.TensorScalarMapping(colormap=ATTENTION_COLORMAP)),
         rrb.BarChartView(origin=SCORES, name="p of every region"),
         rrb.TimeSeriesView(origin=SCALARS, name="p and label over samples"),
         name="attention and scores")

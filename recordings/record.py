@@ -27,14 +27,14 @@ from core_model.data.scene import Scene
 from core_model.model.tokenizer import Encoding
 from core_model.scoring.attention import word_to_regions
 from core_model.scoring.scorer import Scorer, ScoreResult
-from viewer.render import colours, heatmap
+from drawing.heatmap import heatmap
+from drawing.palette import BLUE, GREEN, colours
 
 from . import blueprint as bp
 from .labels import Label, LabelKey, LabelStore
 from .source import FAILURES, Case
 from .suggest import DESCRIPTIONS, Suggestion, suggest
 
-GREEN, BLUE = (40, 220, 60), (40, 110, 255)
 THIN, THICK = -1.0, -2.5   # line radii; negative: screen points, the same at any image size
 BATCH_BYTES = 8 << 20
 P_MISMATCH = 1e-3   # scene p and `tdu eval` p further apart than this are reported

@@ -1,4 +1,4 @@
-"""tdu-viewer without a browser: drawing, regions files, per-tab state, the page's handlers."""
+"""tdu-viewer without a browser: the display, regions files, per-tab state, page handlers."""
 
 import json
 import re
@@ -17,8 +17,8 @@ from core_model.data.scene import SceneError, load_image
 from core_model.model.checkpoint import save_checkpoint
 from core_model.model.tokenizer import EmptyInstructionError
 from core_model.scoring.attention import select, target_to_words, word_to_regions
-from viewer import render
 from viewer.app import Debouncer, InteractivePage, PortTaken, StartScene, ViewerApp
+from viewer.display import DISPLAY_MAX_SIDE, MAX_UPSCALE, Display
 from viewer.regions import load_regions, propose_regions, scene_from_files
 from viewer.state import Session, ViewOptions, attention_views, candidate_at
 
@@ -79,59 +79,15 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-# --- render ---------------------------------------------------------------------------------
-
-def test_colours_follow_opencv_viridis():
-    ref = cv2.applyColorMap(np.array([[0], [128], [255]], np.uint8), cv2.COLORMAP_VIRIDIS)
-    assert np.array_equal(render.colours([0.0, 128 / 255, 1.0]), ref[:, 0, ::-1])
-    assert np.array_equal(render.colours([-1.0, 2.0]), render.colours([0.0, 1.0]))
-
-
-def test_boxes_are_outlined_in_their_probability_colour_and_dimmed_or_hidden_below_threshold():
-    img = np.zeros((200, 200, 3), np.uint8)
-    boxes = np.array([[20, 20, 80, 80], [120, 120, 180, 180]], np.float32)
-    probs = np.array([0.9, 0.2])
-    out = render.draw_boxes(img, boxes, probs, threshold=0.5, best=0)
-    assert np.array_equal(out[50, 20], render.colours([0.9])[0])          # left edge of box 0
-    dim = out[150, 120]
-    assert dim.any() and not np.array_equal(dim, render.colours([0.2])[0])  # dimmed, not hidden
-    hidden = render.draw_boxes(img, boxes, probs, threshold=0.5, hide_below=True, best=0)
-    assert not hidden[150, 120].any()
-    assert not render.draw_boxes(img, boxes, None)[150, 150].any()       # inside stays clean
-
+# --- display ------------------------------------------------------------------------------------
 
 def test_display_scales_big_images_and_maps_clicks_back():
-    d = render.Display.fit(4000, 3000)
-    assert max(d.width, d.height) == render.DISPLAY_MAX_SIDE
+    d = Display.fit(4000, 3000)
+    assert max(d.width, d.height) == DISPLAY_MAX_SIDE
     assert d.to_image(d.width / 2, d.height / 2) == pytest.approx((2000, 1500), abs=3)
     assert d.to_image(d.width + 5, 10) is None          # on the legend
-    assert render.Display.fit(300, 200).scale == render.MAX_UPSCALE      # small: enlarged
-    assert render.Display.fit(800, 600).width == render.DISPLAY_MAX_SIDE
-
-
-def test_tint_darkens_unattended_pixels_and_keeps_attended_ones_bright():
-    img = np.full((100, 100, 3), 200, np.uint8)
-    out = render.tint_regions(img, np.array([[0, 0, 50, 50], [50, 50, 100, 100]]),
-                              np.array([1.0, 0.0]))
-    assert out[25, 25].mean() > 2 * out[75, 75].mean()
-
-
-def test_heatmap_has_room_for_labels_and_marks_the_max_brightest():
-    m = np.zeros((5, 5))
-    m[1, 3] = 1.0
-    img = render.heatmap(m, [f"r{i}" for i in range(5)], [f"c{i}" for i in range(5)])
-    cell = 18
-    assert img.shape[0] > 5 * cell and img.shape[1] > 5 * cell
-    assert img.shape[0] - 4 - 5 * cell > 10      # a label band above the grid
-    top, left = img.shape[0] - 4 - 5 * cell, img.shape[1] - 4 - 5 * cell
-    hot = img[top + cell + cell // 2, left + 3 * cell + cell // 2]
-    cold = img[top + cell // 2, left + cell // 2]
-    assert hot.astype(int).sum() > cold.astype(int).sum() + 300
-
-
-def test_labels_with_non_ascii_text_still_render():
-    img = render.heatmap(np.eye(2), ["[CLS]", "赤"], ["a", "🤖"])
-    assert img.ndim == 3 and render.ascii_text("赤い") == "??"
+    assert Display.fit(300, 200).scale == MAX_UPSCALE   # small: enlarged
+    assert Display.fit(800, 600).width == DISPLAY_MAX_SIDE
 
 
 # --- regions and scenes ---------------------------------------------------------------------

@@ -16,6 +16,7 @@ from core_model.cli import main as tdu
 from core_model.data.dataset import MLUFIDataset
 from core_model.model.checkpoint import save_checkpoint
 from core_model.scoring.evaluate import predict, read_predictions
+from drawing.palette import BLUE, GREEN
 from recordings.labels import LabelKey, LabelStore, LabelStoreError
 from recordings.source import SourceError
 from recordings.suggest import suggest
@@ -23,7 +24,7 @@ from viewer.browse import FAILURE_CELLS, SORTS, BrowseError, Browser
 from viewer.cli import main as viewer_main
 from viewer.dataset_mode import DatasetApp, DatasetPage
 from viewer.labelling import Labeller
-from viewer.samples import BLUE, GREEN, DataSource
+from viewer.samples import DataSource
 from viewer.state import candidate_at
 
 from .test_train import micro_config

@@ -11,21 +11,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from core_model.data.dataset import MLUFIDataset
 from core_model.data.scene import Scene, load_image
 from core_model.scoring.scorer import Scorer
+from drawing.boxes import draw_sample, tint_regions
+from drawing.legend import attention_legend, compose
 from recordings.labels import LabelKey
 from recordings.source import compute_predictions, load_predictions, open_split
 from recordings.suggest import Suggestion, suggest
 
-from . import render
 from .state import Session, attention_views
 
-GREEN, BLUE = (40, 220, 60), (40, 110, 255)   # target, scored candidate (the paper's figures)
-FAINT = (235, 235, 235)
 P_MISMATCH = 1e-3   # the page warns when its p and the predictions file's differ by more
 
 
@@ -116,52 +114,9 @@ class SampleView:
         picture, weights = ld.picture, None
         if s.options.word is not None:
             weights = attention_views(s.result, s.selected, s.options).word_regions
-            picture = render.tint_regions(picture, ld.boxes, weights)
+            picture = tint_regions(picture, ld.boxes, weights)
         target = np.asarray(self.prediction["target_box"], np.float64) * ld.display.scale
         tag = f"r{self.candidate} p={self.prediction['p']:.3f} {self.prediction['outcome']}"
         drawn = draw_sample(picture, ld.boxes, self.candidate, target, tag,
                             ringed=None if s.selected == self.candidate else s.selected)
-        attn = render.legend(ld.display.height, "attn", render.INFERNO, top_label="max")
-        if weights is None:
-            attn[:] = 255
-        return render.compose(drawn, attn)
-
-
-def draw_sample(image: np.ndarray, boxes: np.ndarray, candidate: int, target: np.ndarray,
-                tag: str, ringed: int | None = None) -> np.ndarray:
-    """Regions (display pixels) as faint outlines, the target box green and thick, the
-    candidate blue on top of it (so a correct candidate shows as blue inside green), and a
-    white ring round `ringed`, the region whose attention is shown when it is another."""
-    s = max(image.shape[:2]) / 800
-    thick, font = max(2, round(3 * s)), 0.45 * s
-    faint = image.copy()
-    for k, box in enumerate(np.round(boxes).astype(int)):
-        if k != candidate:
-            cv2.rectangle(faint, tuple(box[:2]), tuple(box[2:]), FAINT, 1)
-    out = cv2.addWeighted(faint, 0.5, image, 0.5, 0)
-    if ringed is not None:
-        x1, y1, x2, y2 = np.round(boxes[ringed]).astype(int)
-        pad = thick
-        cv2.rectangle(out, (x1 - pad, y1 - pad), (x2 + pad, y2 + pad), (0, 0, 0), thick + 2)
-        cv2.rectangle(out, (x1 - pad, y1 - pad), (x2 + pad, y2 + pad), (255, 255, 255), 1)
-    t = np.round(target).astype(int)
-    cv2.rectangle(out, tuple(t[:2]), tuple(t[2:]), GREEN, thick * 2)
-    c = np.round(boxes[candidate]).astype(int)
-    cv2.rectangle(out, tuple(c[:2]), tuple(c[2:]), BLUE, thick)
-    _tag(out, "target", (int(t[0]), int(t[3])), GREEN, font, below=True)
-    _tag(out, tag, (int(c[0]), int(c[1])), BLUE, font, below=False)
-    return out
-
-
-def _tag(img: np.ndarray, text: str, corner: tuple[int, int], colour: tuple[int, ...],
-         scale: float, below: bool) -> None:
-    """A filled label at a box corner: above its top edge, or below its bottom edge, moved
-    inside the image when it would fall off."""
-    (tw, th), base = cv2.getTextSize(text, render.FONT, scale, 1)
-    h = th + base + 4
-    x = min(max(corner[0], 0), max(img.shape[1] - tw - 4, 0))
-    y = corner[1] + 2 if below else corner[1] - h - 2
-    y = min(max(y, 0), img.shape[0] - h)
-    cv2.rectangle(img, (x, y), (x + tw + 4, y + h), colour, -1)
-    cv2.putText(img, text, (x + 2, y + th + 2), render.FONT, scale, (255, 255, 255), 1,
-                cv2.LINE_AA)
+        return compose(drawn, attention_legend(ld.display.height, shown=weights is not None))

@@ -13,8 +13,10 @@ import numpy as np
 
 from core_model import PreparedScene, Scene, Scorer, ScoreResult
 from core_model.scoring.attention import Head, Layer, select
+from drawing.boxes import draw_boxes, tint_regions
+from drawing.legend import attention_legend, compose, legend
 
-from . import render
+from .display import Display, scaled_image
 
 
 @dataclass
@@ -33,7 +35,7 @@ class LoadedScene:
     scene: Scene
     name: str
     prepared: PreparedScene
-    display: render.Display
+    display: Display
     picture: np.ndarray             # the image at display size
     boxes: np.ndarray               # boxes in display pixels
     examples: list[str] = field(default_factory=list)
@@ -86,9 +88,9 @@ class Session:
             raise ValueError("the viewer shows a scene's image: this scene has none")
         with self.scoring_lock:
             prepared = self.scorer.prepare(scene)
-        display = render.Display.fit(scene.width, scene.height)
+        display = Display.fit(scene.width, scene.height)
         self.loaded = LoadedScene(scene=scene, name=name, prepared=prepared, display=display,
-                                  picture=render.scaled_image(scene.image, display),
+                                  picture=scaled_image(scene.image, display),
                                   boxes=scene.boxes * display.scale,
                                   examples=list(examples or []))
         self.result, self.picked, self.options.word = None, None, None
@@ -132,15 +134,11 @@ class Session:
         weights = None
         if self.result is not None and opts.word is not None:
             weights = attention_views(self.result, self.selected, opts).word_regions
-            picture = render.tint_regions(picture, ld.boxes, weights)
-        # the attention legend keeps its place while hidden, so the canvas never changes size
-        attn = render.legend(ld.display.height, "attn", render.INFERNO, top_label="max")
-        if weights is None:
-            attn[:] = 255
+            picture = tint_regions(picture, ld.boxes, weights)
         probs = None if self.result is None else self.result.probs
-        drawn = render.draw_boxes(picture, ld.boxes, probs, threshold=opts.threshold,
-                                  hide_below=opts.hide_below,
-                                  best=None if probs is None else self.result.best,
-                                  selected=self.selected)
-        return render.compose(drawn, render.legend(ld.display.height, "p(target)",
-                                                   marker=opts.threshold), attn)
+        drawn = draw_boxes(picture, ld.boxes, probs, threshold=opts.threshold,
+                           hide_below=opts.hide_below,
+                           best=None if probs is None else self.result.best,
+                           selected=self.selected)
+        return compose(drawn, legend(ld.display.height, "p(target)", marker=opts.threshold),
+                       attention_legend(ld.display.height, shown=weights is not None))

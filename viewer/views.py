@@ -15,8 +15,8 @@ import viser
 
 from core_model import ScoreResult
 from core_model.model.tokenizer import Encoding
+from drawing.heatmap import heatmap
 
-from . import render
 from .state import ViewOptions, attention_views
 
 IMAGE_HEIGHT = 3.0   # world units of the image mesh; its width follows the aspect ratio
@@ -238,6 +238,5 @@ class AttentionPanel:
                 [f"region {k}" for k in range(layout.num_regions)], views.word_regions,
                 "tdu-w2r", f"{esc(pieces[w])} (piece {w}) &rarr; regions")
         blocks = (layout.text_len, layout.text_len + 1)
-        self.matrix.image = render.heatmap(views.matrix, result.labels, result.labels,
-                                           blocks=blocks,
-                                           highlight=layout.regions.start + candidate)
+        self.matrix.image = heatmap(views.matrix, result.labels, result.labels, blocks=blocks,
+                                    highlight=layout.regions.start + candidate)

@@ -1,0 +1,67 @@
+"""The pictures both front ends draw (drawing/): palette, boxes and their tags, heatmaps."""
+
+import cv2
+import numpy as np
+
+from drawing.boxes import draw_boxes, tint_regions
+from drawing.heatmap import heatmap
+from drawing.legend import LEGEND_WIDTH, attention_legend
+from drawing.palette import colours
+from drawing.text import ascii_text, tag
+
+
+def test_colours_follow_opencv_viridis():
+    ref = cv2.applyColorMap(np.array([[0], [128], [255]], np.uint8), cv2.COLORMAP_VIRIDIS)
+    assert np.array_equal(colours([0.0, 128 / 255, 1.0]), ref[:, 0, ::-1])
+    assert np.array_equal(colours([-1.0, 2.0]), colours([0.0, 1.0]))
+
+
+def test_boxes_are_outlined_in_their_probability_colour_and_dimmed_or_hidden_below_threshold():
+    img = np.zeros((200, 200, 3), np.uint8)
+    boxes = np.array([[20, 20, 80, 80], [120, 120, 180, 180]], np.float32)
+    probs = np.array([0.9, 0.2])
+    out = draw_boxes(img, boxes, probs, threshold=0.5, best=0)
+    assert np.array_equal(out[50, 20], colours([0.9])[0])          # left edge of box 0
+    dim = out[150, 120]
+    assert dim.any() and not np.array_equal(dim, colours([0.2])[0])  # dimmed, not hidden
+    hidden = draw_boxes(img, boxes, probs, threshold=0.5, hide_below=True, best=0)
+    assert not hidden[150, 120].any()
+    assert not draw_boxes(img, boxes, None)[150, 150].any()       # inside stays clean
+
+
+def test_tint_darkens_unattended_pixels_and_keeps_attended_ones_bright():
+    img = np.full((100, 100, 3), 200, np.uint8)
+    out = tint_regions(img, np.array([[0, 0, 50, 50], [50, 50, 100, 100]]),
+                              np.array([1.0, 0.0]))
+    assert out[25, 25].mean() > 2 * out[75, 75].mean()
+
+
+def test_heatmap_has_room_for_labels_and_marks_the_max_brightest():
+    m = np.zeros((5, 5))
+    m[1, 3] = 1.0
+    img = heatmap(m, [f"r{i}" for i in range(5)], [f"c{i}" for i in range(5)])
+    cell = 18
+    assert img.shape[0] > 5 * cell and img.shape[1] > 5 * cell
+    assert img.shape[0] - 4 - 5 * cell > 10      # a label band above the grid
+    top, left = img.shape[0] - 4 - 5 * cell, img.shape[1] - 4 - 5 * cell
+    hot = img[top + cell + cell // 2, left + 3 * cell + cell // 2]
+    cold = img[top + cell // 2, left + cell // 2]
+    assert hot.astype(int).sum() > cold.astype(int).sum() + 300
+
+
+def test_labels_with_non_ascii_text_still_render():
+    img = heatmap(np.eye(2), ["[CLS]", "赤"], ["a", "🤖"])
+    assert img.ndim == 3 and ascii_text("赤い") == "??"
+
+
+def test_tags_stay_inside_the_image():
+    img = np.zeros((100, 100, 3), np.uint8)
+    tag(img, "a long label", (95, 2), (255, 255, 255), 0.4)   # would leave it right and above
+    ys, xs = np.nonzero(img.any(axis=2))
+    assert xs.max() < 100 and ys.min() == 0 and xs.min() < 95
+
+
+def test_a_hidden_attention_legend_is_blank_and_as_wide():
+    shown, hidden = attention_legend(600), attention_legend(600, shown=False)
+    assert shown.shape == hidden.shape and shown.shape[1] == LEGEND_WIDTH
+    assert (hidden == 255).all() and not (shown == 255).all()
