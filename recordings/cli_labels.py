@@ -49,8 +49,14 @@ def nothing_matches(store, filters: dict[str, str | None]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from core_model.model.checkpoint import find_checkpoint
+
     from .labels import LabelStore, LabelStoreError
-    filters = {"dataset": args.dataset, "checkpoint": args.checkpoint, "split": args.split}
+    # a run folder names its best/, as when the labels were written; a folder since deleted
+    # still names its labels as typed
+    found = args.checkpoint and find_checkpoint(args.checkpoint)
+    checkpoint = str(found) if found else args.checkpoint
+    filters = {"dataset": args.dataset, "checkpoint": checkpoint, "split": args.split}
     try:
         with LabelStore(args.labels, create=False) as store:
             if args.action == "summary":

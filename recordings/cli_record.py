@@ -10,7 +10,8 @@ HELP = "a Rerun recording of the failures on a split"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--checkpoint", required=True, help="checkpoint folder (e.g. RUN/best)")
+    p.add_argument("--checkpoint", required=True, help="checkpoint folder, or a run folder "
+                   "(its best/)")
     p.add_argument("--data", required=True, help="the dataset folder `tdu eval` read")
     p.add_argument("--split", default="test", choices=["train", "validation", "test"])
     p.add_argument("--only", default="failures", choices=["failures", "all"],
@@ -37,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from core_model.data.dataset import DataConfigError
     from core_model.data.scene import SceneError
     from core_model.model.backbone import BackboneError
-    from core_model.model.checkpoint import CheckpointError
+    from core_model.model.checkpoint import CheckpointError, resolve_checkpoint
     from core_model.model.tokenizer import TokenizerError
     from core_model.scoring.scorer import Scorer
 
@@ -63,18 +64,19 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         labels = LabelStore(args.labels, create=False) if args.labels else None
-        scorer = Scorer.from_checkpoint(args.checkpoint, backbone=args.backbone)
+        checkpoint = resolve_checkpoint(args.checkpoint)   # RUN and RUN/best share label keys
+        scorer = Scorer.from_checkpoint(checkpoint, backbone=args.backbone)
         size = None if args.predictions or args.size == "all" else args.size
         dataset = open_split(scorer, args.data, args.split, size=size, data_seed=args.data_seed,
                              features=args.features, progress=not args.quiet)
         predictions = (load_predictions(args.predictions, dataset) if args.predictions
-                       else compute_predictions(scorer, dataset, args.checkpoint))
+                       else compute_predictions(scorer, dataset, checkpoint))
         chosen = select(predictions, args.only)
         summary = write_recording(
             out, scorer, cases(dataset, chosen), total=len(chosen), labels=labels,
-            key=lambda r: LabelKey.of(args.data, args.split, r["id"], args.checkpoint),
-            budget=budget, name=f"{Path(args.checkpoint).name} {args.split} {args.only}",
-            properties={"checkpoint": Path(args.checkpoint).resolve(),
+            key=lambda r: LabelKey.of(args.data, args.split, r["id"], checkpoint),
+            budget=budget, name=f"{checkpoint.name} {args.split} {args.only}",
+            properties={"checkpoint": checkpoint.resolve(),
                         "data": Path(args.data).resolve(), "split": args.split,
                         "only": args.only}, progress=not args.quiet)
     except (CheckpointError, DataConfigError, SceneError, SourceError, LabelStoreError,

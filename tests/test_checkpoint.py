@@ -8,7 +8,12 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from core_model import Scorer, TargetDependentUniter, make_config
-from core_model.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from core_model.model.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    resolve_checkpoint,
+    save_checkpoint,
+)
 
 from .conftest import random_scene
 
@@ -46,6 +51,24 @@ def test_missing_folder_and_files(tmp_path, checkpoint):
     (checkpoint / "config.json").unlink()
     with pytest.raises(CheckpointError, match="has no config.json"):
         load_checkpoint(checkpoint)
+
+
+def test_a_run_folder_means_its_best_checkpoint(tmp_path, tiny_model, tokenizer):
+    run = tmp_path / "run"
+    best = save_checkpoint(run / "best", tiny_model, tokenizer)
+    assert resolve_checkpoint(run) == best and resolve_checkpoint(best) == best
+    for path in (run, best):
+        model, _, _ = load_checkpoint(path)
+        assert torch.equal(model.state_dict()["pooler.weight"],
+                           tiny_model.state_dict()["pooler.weight"])
+        assert Scorer.from_checkpoint(path).checkpoint == best
+
+
+def test_a_folder_that_is_neither_says_what_was_looked_for(tmp_path):
+    (tmp_path / "run" / "latest").mkdir(parents=True)
+    with pytest.raises(CheckpointError, match=r"has no config\.json, and is no run folder: it has "
+                                              r"no best/config\.json .* backbone/config\.json"):
+        load_checkpoint(tmp_path / "run")
 
 
 def test_truncated_weights(checkpoint):

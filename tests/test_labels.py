@@ -272,3 +272,15 @@ def test_tdu_labels_summary_prints_table3_and_export_writes_files(tmp_path, caps
     assert tdu(["labels", "summary", "--labels", str(tmp_path / "none.sqlite")]) == 2
     assert "no label store" in capsys.readouterr().err
     assert not (tmp_path / "none.sqlite").exists()
+
+
+def test_tdu_labels_checkpoint_filter_takes_a_run_folder(tmp_path, capsys):
+    best = tmp_path / "run" / "best"
+    best.mkdir(parents=True)
+    (best / "config.json").write_text("{}")
+    path = tmp_path / "labels.sqlite"
+    with LabelStore(path) as s:
+        s.save(LabelKey.of(tmp_path / "data", "test", "s1", best), "ER")
+    assert tdu(["labels", "summary", "--labels", str(path), "--checkpoint",
+                str(tmp_path / "run")]) == 0
+    assert capsys.readouterr().out.splitlines()[1].split()[-1] == "1"

@@ -30,8 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "example scene")
     p.add_argument("--regions", type=Path, help="JSON with 'boxes' [[x1,y1,x2,y2], ...], "
                    "optional 'features' (.npz path) and 'instructions'; default: proposed boxes")
-    p.add_argument("--checkpoint", type=Path, help="checkpoint folder; default: the shipped "
-                   "demo model ($TDU_CHECKPOINT overrides it)")
+    p.add_argument("--checkpoint", type=Path, help="checkpoint folder, or a run folder (its "
+                   "best/); default: the shipped demo model ($TDU_CHECKPOINT overrides it)")
     p.add_argument("--backbone", type=Path, help="the local vision model a backbone checkpoint "
                    "was trained on (a Hugging Face folder)")
     d = p.add_argument_group("dataset mode", "step through a split's predictions: target box "
@@ -115,7 +115,7 @@ def serve_dataset(args: argparse.Namespace) -> int:
     from core_model.data.dataset import DataConfigError
     from core_model.data.scene import SceneError
     from core_model.model.backbone import BackboneError
-    from core_model.model.checkpoint import CheckpointError
+    from core_model.model.checkpoint import CheckpointError, resolve_checkpoint
     from core_model.model.paths import default_checkpoint
     from core_model.runtime.precision import resolve_dtype
     from recordings.labels import LabelStore, LabelStoreError
@@ -138,7 +138,8 @@ def serve_dataset(args: argparse.Namespace) -> int:
         return 2
     try:
         check_port_free(args.host, args.port)
-        checkpoint = args.checkpoint or default_checkpoint()
+        # the folder itself: RUN and RUN/best name the same label keys
+        checkpoint = resolve_checkpoint(args.checkpoint or default_checkpoint())
         scorer = Scorer.from_checkpoint(checkpoint, dtype=resolve_dtype(args.dtype),
                                         backbone=args.backbone)
         labels = LabelStore(args.labels) if args.labels else None

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..data.dataset import split_for_checkpoint
 from ..model.backbone import BACKBONE_HELP, open_backbone
-from ..model.checkpoint import load_checkpoint
+from ..model.checkpoint import load_checkpoint, resolve_checkpoint
 from ..model.paths import BUNDLED_DEMO
 from ..scoring.evaluate import (
     accuracy_by_candidate,
@@ -25,7 +25,8 @@ from ..scoring.evaluate import (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--checkpoint", required=True, help="checkpoint folder (e.g. RUN/best)")
+    p.add_argument("--checkpoint", required=True, help="checkpoint folder, or a run folder "
+                   "(its best/)")
     p.add_argument("--data", required=True)
     p.add_argument("--split", default="test", choices=["train", "validation", "test"])
     p.add_argument("--size", default="paper", help="samples: paper, all or a count")
@@ -41,8 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    checkpoint = resolve_checkpoint(args.checkpoint)   # it names the predictions and their file
     backbone = open_backbone(args.backbone)
-    model, tokenizer, meta = load_checkpoint(args.checkpoint, backbone=backbone)
+    model, tokenizer, meta = load_checkpoint(checkpoint, backbone=backbone)
     dataset = split_for_checkpoint(args.data, args.split, model.config, tokenizer, meta,
                                    size=None if args.size == "all" else args.size,
                                    data_seed=args.data_seed, features=args.features,
@@ -52,9 +54,9 @@ def run(args: argparse.Namespace) -> int:
     metrics = confusion(labels, probs > 0.5)
     by_kind = accuracy_by_kind(dataset.samples, probs)
     by_candidate = accuracy_by_candidate(dataset.samples, probs, dataset.records)
-    path = Path(args.predictions or default_predictions_path(Path(args.checkpoint), args.split))
+    path = Path(args.predictions or default_predictions_path(checkpoint, args.split))
     write_predictions(path, prediction_records(dataset.samples, probs, args.split,
-                                               str(args.checkpoint)))
+                                               str(checkpoint)))
     if args.json:
         print(json.dumps({"metrics": metrics, "by_kind": by_kind, "by_candidate": by_candidate,
                           "predictions": str(path)}, indent=2))

@@ -10,6 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..model.backbone import BACKBONE_HELP
+from ..model.checkpoint import LATEST_DIR
 from ..model.config import make_config
 from ..runtime.precision import add_dtype_argument
 from ..training.train import TrainConfig, parse_sizes, seeds_summary, train
@@ -132,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
     for k in range(args.seeds):
         seed_cfg = replace(cfg, seed=args.seed + k)
         folder = Path(args.out) / f"seed{args.seed + k}"
-        resume = args.resume and (folder / "latest").is_dir()
+        resume = args.resume and (folder / LATEST_DIR).is_dir()
         summaries.append(train(args.data, folder, model_config, seed_cfg, resume=resume,
                                progress=not args.no_progress))
     result = seeds_summary(summaries)

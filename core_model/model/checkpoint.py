@@ -1,5 +1,9 @@
 """Checkpoint folders: model.safetensors + config.json + the tokenizer they were trained with.
 
+A run folder holds its checkpoints under fixed names: fine-tuning writes RUN/best (the best
+validation accuracy) and RUN/latest (where a resume starts), pretraining RUN/backbone. Wherever a
+checkpoint is read, RUN means its best/ (or backbone/): see resolve_checkpoint.
+
 Every way a checkpoint can fail to fit the code (missing file, truncated weights, unknown config
 field, a parameter of the wrong shape, a different vocabulary) raises CheckpointError naming it.
 """
@@ -22,6 +26,9 @@ from .tokenizer import InstructionTokenizer, TokenizerError
 FORMAT = "tdu-checkpoint"
 VERSION = 1
 WEIGHTS, CONFIG, TOKENIZER_DIR = "model.safetensors", "config.json", "tokenizer"
+# the checkpoints in a run folder: fine-tuning's best and latest, pretraining's backbone (the
+# model without its pretraining heads)
+BEST_DIR, LATEST_DIR, BACKBONE_DIR = "best", "latest", "backbone"
 
 
 class CheckpointError(RuntimeError):
@@ -63,14 +70,33 @@ def current_umask() -> int:
     return mask
 
 
+def find_checkpoint(path: str | Path) -> Path | None:
+    """The checkpoint folder `path` names: itself, a fine-tuning run's best/ or a pretraining
+    run's backbone/; None when it is none of them."""
+    path = Path(path)
+    for folder in (path, path / BEST_DIR, path / BACKBONE_DIR):
+        if (folder / CONFIG).is_file():
+            return folder
+    return None
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """`find_checkpoint`, or CheckpointError saying what was looked for."""
+    path = Path(path)
+    if not path.is_dir():
+        raise CheckpointError(f"checkpoint {path} is not a folder (expected {CONFIG} and "
+                              f"{WEIGHTS} inside, or a run folder with {BEST_DIR}/)")
+    folder = find_checkpoint(path)
+    if folder is None:
+        raise CheckpointError(f"checkpoint {path} has no {CONFIG}, and is no run folder: it has "
+                              f"no {BEST_DIR}/{CONFIG} (fine-tuning) or {BACKBONE_DIR}/{CONFIG} "
+                              f"(pretraining)")
+    return folder
+
+
 def read_meta(folder: str | Path) -> dict[str, Any]:
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise CheckpointError(f"checkpoint {folder} is not a folder (expected {CONFIG} and "
-                              f"{WEIGHTS} inside)")
-    path = folder / CONFIG
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {folder} has no {CONFIG}")
+    """config.json of the checkpoint `folder` names (resolve_checkpoint), checked."""
+    path = resolve_checkpoint(folder) / CONFIG
     try:
         meta = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
@@ -91,11 +117,12 @@ def read_meta(folder: str | Path) -> dict[str, Any]:
 def load_checkpoint(folder: str | Path, tokenizer: InstructionTokenizer | None = None,
                     backbone: VisionBackbone | None = None
                     ) -> tuple[TargetDependentUniter, InstructionTokenizer, dict[str, Any]]:
-    """(model in eval mode, its tokenizer, the config.json contents). A model that reads a
-    vision backbone needs that backbone (`--backbone DIR`), and only that one."""
+    """(model in eval mode, its tokenizer, the config.json contents) of the checkpoint `folder`
+    names (resolve_checkpoint). A model that reads a vision backbone needs that backbone
+    (`--backbone DIR`), and only that one."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file
-    folder = Path(folder)
+    folder = resolve_checkpoint(folder)
     meta = read_meta(folder)
     try:
         config = ModelConfig.from_dict(meta["model"])

@@ -14,9 +14,10 @@ def checkpoint_search_path() -> list[tuple[str, Path | None]]:
 
 
 def default_checkpoint() -> Path:
-    from .checkpoint import CheckpointError
+    from .checkpoint import CheckpointError, find_checkpoint
     for _, path in checkpoint_search_path():
-        if path is not None and (path / "config.json").is_file():
-            return path
+        found = None if path is None else find_checkpoint(path)
+        if found is not None:
+            return found
     raise CheckpointError(f"no default checkpoint: $TDU_CHECKPOINT is not set and the shipped demo "
                           f"model is missing from {BUNDLED_DEMO} (pass --checkpoint DIR)")

@@ -81,13 +81,15 @@ class Scorer:
     @classmethod
     def from_checkpoint(cls, path: str | Path, dtype: torch.dtype = torch.float32,
                         backbone: str | Path | VisionBackbone | None = None, **kwargs) -> Scorer:
-        """`backbone`: the vision model (or its folder) a backbone checkpoint was trained on."""
-        from ..model.checkpoint import load_checkpoint
+        """`path`: a checkpoint or a run folder (its best/). `backbone`: the vision model (or
+        its folder) a backbone checkpoint was trained on."""
+        from ..model.checkpoint import load_checkpoint, resolve_checkpoint
         if backbone is not None and not isinstance(backbone, VisionBackbone):
             backbone = VisionBackbone(backbone)
-        model, tokenizer, meta = load_checkpoint(path, backbone=backbone)
+        folder = resolve_checkpoint(path)
+        model, tokenizer, meta = load_checkpoint(folder, backbone=backbone)
         scorer = cls(model, tokenizer, dtype=dtype, meta=meta, **kwargs)
-        scorer.checkpoint = Path(path)
+        scorer.checkpoint = folder
         return scorer
 
     @classmethod

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from ..data.dataset import split_for_checkpoint
-from ..model.checkpoint import load_checkpoint
+from ..model.checkpoint import BEST_DIR, LATEST_DIR, load_checkpoint
 from ..model.config import make_config
 from ..scoring.evaluate import accuracy_by_kind, predict
 from .pretrain import PretrainConfig, detector_accuracy, pretrain
@@ -234,7 +234,7 @@ def run_domain(cfg: ExperimentConfig, domain: str, progress: bool, threads: int 
                 summary = json.loads((run / "summary.json").read_text())
             else:
                 summary = train(data, run, make_config(cfg.config, **method.model), train_cfg,
-                                resume=(run / "latest" / STATE_FILE).is_file(),
+                                resume=(run / LATEST_DIR / STATE_FILE).is_file(),
                                 progress=progress)
             summaries.setdefault((domain, key), []).append(summary)
     return stages, summaries
@@ -250,7 +250,8 @@ def kind_accuracy(cfg: ExperimentConfig, domain: str, key: str, data: Path) -> d
     each evaluated with the context it was trained with."""
     runs = []
     for seed in range(domain_seeds(cfg, domain)):
-        model, tokenizer, meta = load_checkpoint(cfg.out / domain / key / f"seed{seed}" / "best")
+        model, tokenizer, meta = load_checkpoint(
+            cfg.out / domain / key / f"seed{seed}" / BEST_DIR)
         ds = split_for_checkpoint(data, "test", model.config, tokenizer, meta,
                                   size=cfg.sizes[domain]["test"], progress=False)
         runs.append(accuracy_by_kind(ds.samples, predict(model, ds)))

@@ -30,6 +30,7 @@ from ..data.samples import label_regions, stable_seed
 from ..model.backbone import VisionBackbone, open_backbone, with_backbone
 from ..model.batching import pad_ids, pad_index
 from ..model.checkpoint import (
+    BACKBONE_DIR,
     CheckpointError,
     drop_records_after,
     load_checkpoint,
@@ -370,7 +371,7 @@ def detector_accuracy(run: str | Path, root: str | Path, split: str = "test") ->
     cover one object (soft label >= 0.5), on one split: what separates a detector fine-tuned on
     a domain from a generic one."""
     run = Path(run)
-    backbone, tokenizer, _ = load_checkpoint(run / "backbone")
+    backbone, tokenizer, _ = load_checkpoint(run / BACKBONE_DIR)
     corpus = PretrainCorpus([root], backbone.config, tokenizer, progress=False, split=split)
     model = Pretrainer(backbone, len(corpus.kinds), len(corpus.colours))
     model.load_state_dict(load_training_state(run / "latest.pt")["model"])
@@ -466,7 +467,7 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
             losses = {t: [] for t in names}
             tick = time.perf_counter()
         if step % cfg.save_every == 0 or step == last:
-            save_checkpoint(out / "backbone", model.backbone, tokenizer,
+            save_checkpoint(out / BACKBONE_DIR, model.backbone, tokenizer,
                             extra={"pretrain_step": step, "pretrain_config": asdict(cfg)})
             tmp = out / "latest.pt.tmp"
             torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(),
@@ -474,7 +475,7 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
                         "wall_seconds": wall + time.time() - started}, tmp)
             tmp.replace(state_path)
     bar.close()
-    summary = {"steps": step, "pairs": len(corpus.pairs), "backbone": str(out / "backbone"),
+    summary = {"steps": step, "pairs": len(corpus.pairs), "backbone": str(out / BACKBONE_DIR),
                "wall_seconds": wall + time.time() - started}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

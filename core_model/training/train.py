@@ -26,10 +26,13 @@ from ..data.dataset import DataConfigError, MLUFIDataset, training_order
 from ..model.architectures import build_model
 from ..model.backbone import VisionBackbone, attached_backbone, open_backbone, with_backbone
 from ..model.checkpoint import (
+    BEST_DIR,
+    LATEST_DIR,
     CheckpointError,
     drop_records_after,
     load_checkpoint,
     load_training_state,
+    resolve_checkpoint,
     save_checkpoint,
 )
 from ..model.config import ModelConfig
@@ -258,16 +261,10 @@ def start_weights(model: TargetDependentUniter, init: str | None,
         region_encoder_from(model, region_encoder_init)
 
 
-def checkpoint_folder(path: str | Path) -> Path:
-    """A checkpoint folder, or a pretraining run whose backbone/ is one."""
-    path = Path(path)
-    return path / "backbone" if (path / "backbone" / "config.json").is_file() else path
-
-
 def region_encoder_from(model: TargetDependentUniter, path: str | Path) -> None:
     """Take only the region CNN of another run, the way the paper swaps in a Faster R-CNN
     fine-tuned on each dataset under a transformer pretrained on generic features."""
-    folder = checkpoint_folder(path)
+    folder = resolve_checkpoint(path)
     source, _, _ = load_checkpoint(folder, backbone=attached_backbone(model))
     keys = ("region_features", "cnn_channels", "feature_dim", "crop_size", "backbone",
             "backbone_trainable")
@@ -284,11 +281,11 @@ GROWABLE = ("geometry_bias",)
 
 def init_from(model: TargetDependentUniter, path: str | Path,
               tokenizer: InstructionTokenizer) -> None:
-    """Start from a checkpoint, or from a pretraining run's backbone/ checkpoint (its ITM head
-    initialises the classifier: same shape, same meaning). The configs must agree, except that
-    the model may add a geometry bias the source lacks: it starts at zero, so the grown model
-    starts out computing the source's function."""
-    folder = checkpoint_folder(path)
+    """Start from a checkpoint, a fine-tuning run's best/, or a pretraining run's backbone/
+    checkpoint (its ITM head initialises the classifier: same shape, same meaning). The configs
+    must agree, except that the model may add a geometry bias the source lacks: it starts at
+    zero, so the grown model starts out computing the source's function."""
+    folder = resolve_checkpoint(path)
     source, source_tokenizer, _ = load_checkpoint(folder, backbone=attached_backbone(model))
     here, there = model.config.to_dict(), source.config.to_dict()
     grown = [k for k in GROWABLE if here[k] and not there[k]]
@@ -312,7 +309,7 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
     started = time.time()
     rank, world = distributed()
     out = Path(out)
-    latest = out / "latest"
+    latest = out / LATEST_DIR
     if not resume and (latest / STATE_FILE).is_file():
         raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or "
                               f"choose another --out")
@@ -437,7 +434,7 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
                      "torch_rng": torch.get_rng_state(), "train_config": asdict(cfg),
                      "log_window": window, "wall_seconds": wall + time.time() - started,
                      "place_heads": place_heads.state_dict() if place_heads else None}
-            run.save("latest", model, tokenizer, extra={**extra, "step": step}, state=state)
+            run.save(LATEST_DIR, model, tokenizer, extra={**extra, "step": step}, state=state)
             if world > 1:
                 dist.barrier()
             tick = time.perf_counter()
@@ -478,7 +475,7 @@ def evaluate_and_save(model, tokenizer, datasets, run: Run, step: int, best: dic
     if results["validation"]["accuracy"] > best["accuracy"]:
         best = {"step": step, "accuracy": results["validation"]["accuracy"],
                 "test_accuracy": results["test"]["accuracy"], "test": results["test"]}
-        run.save("best", model, tokenizer, extra={**extra, "step": step, "validation":
+        run.save(BEST_DIR, model, tokenizer, extra={**extra, "step": step, "validation":
                                                    results["validation"], "test": results["test"]})
     if run.rank == 0:
         print(f"step {step}: validation {results['validation']['accuracy']:.4f}, test "
