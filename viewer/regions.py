@@ -81,13 +81,13 @@ def generated_scene(out: str | Path, seed: int = 0, max_instructions: int = 8
     write `out`/regions.json next to it: the simulated detector's boxes (what training and
     evaluation score) and the image's instructions. Returns (image, regions file)."""
     from core_model.data.dataset import detect_regions
-    from core_model.data.pfnpic import load_split
+    from core_model.data.formats import read_split
     from core_model.data.synth import generate
 
     out = Path(out)
     generate("tabletop", out, images=1, seed=seed, fractions=(1.0, 0.0, 0.0), overwrite=True,
              progress=False)
-    record = load_split(out, "train").records[0]
+    record = read_split(out, "train").records[0]
     boxes, _, _ = detect_regions(record, seed=seed)
     instructions = [text for obj in record.objects for text in obj.instructions[:1]]
     return record.image_path, write_regions(out / "regions.json", boxes,

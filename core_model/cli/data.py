@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..data.pfnpic import SPLITS, DatasetError, Problem, load_split
+from ..data.formats import read_split
+from ..data.pfnpic import SPLITS, DatasetError, Problem
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
               f"{', '.join(c['name'] for c in summary['components'])}")
         return 0
     try:
-        splits = [load_split(args.root, s, val_images=args.val_images, seed=args.seed,
+        splits = [read_split(args.root, s, val_images=args.val_images, seed=args.seed,
                              decode=args.decode) for s in SPLITS]
     except DatasetError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -14,8 +14,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..data.dataset import detect_regions
+from ..data.formats import read_split
 from ..data.npz_features import feature_path, write_region_features
-from ..data.pfnpic import load_split
 from ..data.scene import load_image
 from ..model.backbone import BACKBONE_HELP, VisionBackbone, describe, same_backbone
 
@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
                              f"with seed {args.data_seed}: choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     (out / RECORD).write_text(json.dumps(record, indent=2))
-    records = [r for split in args.splits.split(",") for r in load_split(args.data, split).records]
+    records = [r for split in args.splits.split(",") for r in read_split(args.data, split).records]
     written, started = 0, time.perf_counter()
     for r in tqdm(records, desc="features", disable=args.no_progress):
         path = feature_path(out, r.image_file)

@@ -23,7 +23,8 @@ from ..model.batching import pad_ids, pad_index
 from .boxes import location_features
 from ..model.config import ModelConfig
 from ..model.model import Batch
-from .pfnpic import ImageRecord, Split, load_split
+from .formats import read_split
+from .pfnpic import ImageRecord, Split
 from .samples import (
     PAPER_SPLIT_SIZES,
     Sample,
@@ -179,7 +180,7 @@ class MLUFIDataset(torch.utils.data.Dataset):
             raise DataConfigError(
                 "the model reads a vision backbone's region features: pass --backbone DIR "
                 "(and no --features folder; `tdu features` writes one for a 'precomputed' model)")
-        loaded: Split = load_split(self.root, split)
+        loaded: Split = read_split(self.root, split)
         self.problems = loaded.problems
         for p in loaded.problems[:max_problems_shown]:
             print(f"warning: {p}", file=sys.stderr)

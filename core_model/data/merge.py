@@ -11,10 +11,8 @@ import os
 import shutil
 from pathlib import Path
 
-from .pfnpic import IMAGE_DIR, SPLITS, load_split
-
-SPLIT_FILES = {"train": "en.train.jsonl", "validation": "en.validation.jsonl",
-               "test": "en.test.jsonl"}
+from .formats import read_split
+from .pfnpic import ANNOTATIONS, IMAGE_DIR, SPLITS
 
 
 def merge_datasets(sources: list[str | Path], out: str | Path, overwrite: bool = False) -> dict:
@@ -34,7 +32,7 @@ def merge_datasets(sources: list[str | Path], out: str | Path, overwrite: bool =
         domain = json.loads(meta.read_text()).get("domain") if meta.is_file() else "tabletop"
         components.append({"name": name, "domain": domain, "path": str(source)})
         for split in SPLITS:
-            loaded = load_split(source, split)
+            loaded = read_split(source, split, format="pfnpic")   # its lines are copied below
             if loaded.problems:
                 raise ValueError(f"{source} {split}: {len(loaded.problems)} problems, e.g. "
                                  f"{loaded.problems[0]} (run `tdu data check {source}`)")
@@ -51,7 +49,7 @@ def merge_datasets(sources: list[str | Path], out: str | Path, overwrite: bool =
                 lines[split].append(json.dumps(raw))
                 counts[split] += 1
     for split, rows in lines.items():
-        (out / SPLIT_FILES[split]).write_text("".join(r + "\n" for r in rows))
+        (out / ANNOTATIONS[split]).write_text("".join(r + "\n" for r in rows))
     summary = {"domain": "mixed", "components": components, "images": counts}
     (out / "synth.json").write_text(json.dumps(summary, indent=2))
     return summary

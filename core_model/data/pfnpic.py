@@ -2,7 +2,9 @@
 
 A folder holds en.train.jsonl, en.validation.jsonl, optionally en.test.jsonl, and image_file/*.png.
 One line describes one image. Bad lines, objects and images are reported as `Problem`s and
-skipped; everything else still loads, so one typo never hides a whole split.
+skipped; everything else still loads, so one typo never hides a whole split. tdu's generated
+benchmarks (core_model/data/synth) and merged datasets are written in this layout too; readers
+reach it through core_model/data/formats.py.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ DEST_BOXES = ("tl", "tr", "bl", "br")
 IMAGE_DIR = "image_file"
 BOX_TOLERANCE = 2.0     # px a box may leave the image (annotation rounding); it is then clipped
 HEADER_BYTES = 65536    # holds a PNG header and, in most JPEGs, the size marker
+ANNOTATIONS = {split: f"en.{split}.jsonl" for split in SPLITS}   # test: tdu's data only
+LAYOUT = f"en.{'/'.join(SPLITS)}.jsonl next to {IMAGE_DIR}/"
 
 
 class DatasetError(ValueError):
@@ -86,6 +90,11 @@ class Split:
         return sum(len(o.instructions) for r in self.records for o in r.objects)
 
 
+def is_pfnpic(root: Path) -> bool:
+    """A folder with any of the annotation files."""
+    return any((root / name).is_file() for name in ANNOTATIONS.values())
+
+
 def load_split(root, split: str, *, val_images: int = 20, seed: int = 0,
                decode: bool = False) -> Split:
     """Load one split of a PFN-PIC-layout folder.
@@ -101,15 +110,15 @@ def load_split(root, split: str, *, val_images: int = 20, seed: int = 0,
         raise DatasetError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)}")
     if not root.is_dir():
         raise DatasetError(f"dataset folder {root} does not exist")
-    if (root / "en.test.jsonl").is_file():
-        path = root / f"en.{split}.jsonl"
+    if (root / ANNOTATIONS["test"]).is_file():
+        path = root / ANNOTATIONS[split]
         records, problems = read_annotations(path, root / IMAGE_DIR, decode=decode)
         return Split(split, records, problems, f"{path.name} (three-file layout)")
     if split == "test":
-        path = root / "en.validation.jsonl"
+        path = root / ANNOTATIONS["validation"]
         records, problems = read_annotations(path, root / IMAGE_DIR, decode=decode)
         return Split(split, records, problems, f"{path.name} (the official validation file)")
-    path = root / "en.train.jsonl"
+    path = root / ANNOTATIONS["train"]
     records, problems = read_annotations(path, root / IMAGE_DIR, decode=decode)
     # Lines with problems take part in the draw too, so fixing one never moves other images.
     names = [r.image_file for r in records] + [p.image_file for p in problems if p.image_file]

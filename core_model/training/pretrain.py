@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from ..data.boxes import iou_matrix
 from ..data.dataset import ImageRegions, detect_regions, image_regions
-from ..data.pfnpic import load_split
+from ..data.formats import read_split
 from ..data.samples import label_regions, stable_seed
 from ..model.backbone import VisionBackbone, open_backbone, with_backbone
 from ..model.batching import pad_ids, pad_index
@@ -104,7 +104,7 @@ class PretrainCorpus:
         self.pairs: list[Pair] = []
         rng = np.random.default_rng(stable_seed(seed, "corpus"))
         for r, root in enumerate(roots):
-            records = load_split(root, split).records
+            records = read_split(root, split).records
             for record in tqdm(records, desc=f"corpus {Path(root).name}", disable=not progress,
                                leave=False):
                 key = f"{r}/{record.image_file}"
