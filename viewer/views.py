@@ -15,8 +15,8 @@ import viser
 
 from core_model import ScoreResult
 from core_model.model.tokenizer import Encoding
+from drawing.heatmap import heatmap
 
-from . import render
 from .state import ViewOptions, attention_views
 
 IMAGE_HEIGHT = 3.0   # world units of the image mesh; its width follows the aspect ratio
@@ -237,6 +237,6 @@ class AttentionPanel:
             self.word_regions.content = bars_html(
                 labels[layout.context], views.word_regions,
                 "tdu-w2r", f"{esc(pieces[w])} (piece {w}) &rarr; regions")
-        self.matrix.image = render.heatmap(views.matrix, labels, labels,
-                                           blocks=(layout.target, layout.context.start),
-                                           highlight=layout.region(candidate))
+        self.matrix.image = heatmap(views.matrix, labels, labels,
+                                    blocks=(layout.target, layout.context.start),
+                                    highlight=layout.region(candidate))
