@@ -27,7 +27,7 @@ from .access import ConnectionGuard, new_token
 from .regions import propose_regions
 from .scheduler import ScoringQueue
 from .state import Session
-from .views import AttentionPanel, CandidateTable, ImageView, InstructionBox, esc, text_html
+from .views import CandidateTable, InstructionBox, esc, page_frame, text_html
 
 DEBOUNCE_S = 0.15              # viser sends every keystroke; score once typing pauses
 MAX_UPLOAD_BYTES = 20_000_000
@@ -91,17 +91,10 @@ class InteractivePage:
         self.notify = notify
         self.session.load(start.scene, start.name, start.examples)
         self.last_ms: float | None = None
-        cfg = scorer.config
 
-        self.image = ImageView(scene_api, self._clicked)
-        gui.main_panel.dock_right()
-        gui.main_panel.set_width(380)
-        side = gui.add_panel()
-        with side.add_tab("Attention"):
-            self.attention = AttentionPanel(gui, cfg.num_layers, cfg.num_heads,
-                                            self.session.options, self._attention_changed)
-        side.dock_left()
-        side.set_width(430)
+        self.image, self.attention = page_frame(gui, scene_api, scorer.config,
+                                                self.session.options, self._clicked,
+                                                self._attention_changed, controls_width=380)
         self.status = gui.add_html("")
         self.debounce = Debouncer(DEBOUNCE_S, self._queue_instruction)
         with gui.add_folder("Instruction"):

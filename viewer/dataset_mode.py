@@ -29,7 +29,7 @@ from .browse import CELLS, FAILURE_CELLS, SORTS, BrowseError, Browser, in_cell
 from .labelling import Labeller
 from .samples import DataSource, SampleView
 from .state import Session
-from .views import AttentionPanel, ImageView, error_html, esc, pieces_html, text_html
+from .views import error_html, esc, page_frame, pieces_html, text_html
 
 STEP, PREVIOUS, NEXT = "Step", "Previous (P)", "Next (N)"
 
@@ -57,17 +57,10 @@ class DatasetPage:
         self.browser = Browser(source.predictions, FAILURE_CELLS if failures else CELLS)
         self.view = SampleView(source, Session(source.scorer, scoring_lock))
         self.quiet = False      # set while the server itself changes a dropdown
-        cfg = source.scorer.config
 
-        self.image = ImageView(scene_api, self._clicked)
-        gui.main_panel.dock_right()
-        gui.main_panel.set_width(400)
-        side = gui.add_panel()
-        with side.add_tab("Attention"):
-            self.attention = AttentionPanel(gui, cfg.num_layers, cfg.num_heads,
-                                            self.view.session.options, self._attention_changed)
-        side.dock_left()
-        side.set_width(430)
+        self.image, self.attention = page_frame(gui, scene_api, source.scorer.config,
+                                                self.view.session.options, self._clicked,
+                                                self._attention_changed, controls_width=400)
         self.summary = gui.add_html(self._summary_html())
         self.status = gui.add_html("")
         with gui.add_folder("Samples"):
@@ -125,23 +118,27 @@ class DatasetPage:
 
     def go_to(self, sample_id: str) -> bool:
         with self.lock:
-            try:
-                self.browser.go_to(sample_id)
-            except BrowseError as exc:
-                self.nav.content = error_html(str(exc))
-                self.notify("Not found", str(exc))
+            if not self._browse(lambda: self.browser.go_to(sample_id), notice="Not found"):
                 return False
             self.show()
             return True
 
     def set_cell(self, cell: str) -> None:
         with self.lock:
-            try:
-                self.browser.set_cell(cell)
-            except BrowseError as exc:
-                self.nav.content = error_html(str(exc))
+            self._browse(lambda: self.browser.set_cell(cell))
             self._sync_dropdowns()
             self.show()
+
+    def _browse(self, change: Callable[[], object], notice: str | None = None) -> bool:
+        """Apply a navigation change; a refused one is said in the nav line (and notified)."""
+        try:
+            change()
+        except BrowseError as exc:
+            self.nav.content = error_html(str(exc))
+            if notice:
+                self.notify(notice, str(exc))
+            return False
+        return True
 
     def set_sort(self, sort: str) -> None:
         with self.lock:

@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 import viser
 
-from core_model import ScoreResult
+from core_model import ModelConfig, ScoreResult
 from core_model.model.tokenizer import Encoding
 from drawing.heatmap import heatmap
 
@@ -240,3 +240,20 @@ class AttentionPanel:
         self.matrix.image = heatmap(views.matrix, labels, labels,
                                     blocks=(layout.target, layout.context.start),
                                     highlight=layout.region(candidate))
+
+
+def page_frame(gui: viser.GuiApi, scene_api: viser.SceneApi, config: ModelConfig,
+               options: ViewOptions, clicked: Callable, attention_changed: Callable,
+               controls_width: int) -> tuple[ImageView, AttentionPanel]:
+    """What both modes' pages share: the picture in the middle, the mode's controls docked
+    right (added to `gui` after this), the attention panel docked left."""
+    image = ImageView(scene_api, clicked)
+    gui.main_panel.dock_right()
+    gui.main_panel.set_width(controls_width)
+    side = gui.add_panel()
+    with side.add_tab("Attention"):
+        attention = AttentionPanel(gui, config.num_layers, config.num_heads, options,
+                                   attention_changed)
+    side.dock_left()
+    side.set_width(430)
+    return image, attention
