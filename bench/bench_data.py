@@ -21,7 +21,9 @@ import torch
 from core_model import InstructionTokenizer, make_config
 from core_model.data.dataset import MLUFIDataset, training_order
 from core_model.model.architectures import build_model
-from core_model.training.train import TrainConfig, make_optimizer, set_region_encoder_frozen
+from core_model.training.optimizer import make_optimizer
+from core_model.training.step import set_region_encoder_frozen
+from core_model.training.train_config import TrainConfig
 
 WARMUP, TIMED_STEPS = 2, 10
 

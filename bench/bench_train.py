@@ -9,7 +9,7 @@ random-weight model and its own optimizer:
                `model(batch, output_hidden=True)`), cross-entropy, backward,
                `torch.optim.AdamW(fused=True)` step, fp32, batches as `training_order` cut them
                before bucketing
-  tdu train    `core_model.training.train.train_step` with `TrainConfig()`'s defaults: --dtype auto,
+  tdu train    `core_model.training.step.train_step` with `TrainConfig()`'s defaults: --dtype auto,
                gradient clipping, bucketed batches (bucket_pool 16)
   no buckets   the same step on the reference's batches
   bf16         the same with bf16 autocast, only where the CPU has native bf16
@@ -39,14 +39,9 @@ from core_model.data.npz_features import feature_path, write_region_features
 from core_model.data.pfnpic import load_split
 from core_model.model.architectures import build_model
 from core_model.runtime.precision import autocast, cpu_info, dtype_label, resolve_dtype
-from core_model.training.train import (
-    TrainConfig,
-    learning_rate,
-    make_optimizer,
-    set_region_encoder_frozen,
-    train_mode,
-    train_step,
-)
+from core_model.training.optimizer import learning_rate, make_optimizer
+from core_model.training.step import set_region_encoder_frozen, train_mode, train_step
+from core_model.training.train_config import TrainConfig
 
 
 def make_data(root: Path, images: int) -> Path:

@@ -27,13 +27,11 @@ from core_model.data.dataset import MLUFIDataset
 from core_model.model.architectures import build_model
 from core_model.model.checkpoint import load_checkpoint
 from core_model.scoring.evaluate import predict
+from core_model.training.optimizer import make_optimizer
+from core_model.training.place_aux import place_heads_for
+from core_model.training.step import set_region_encoder_frozen
 from core_model.training.text_init import apply_text_init
-from core_model.training.train import (
-    TrainConfig,
-    make_optimizer,
-    place_heads_for,
-    set_region_encoder_frozen,
-)
+from core_model.training.train_config import TrainConfig
 
 
 def swap_pairs(ds: MLUFIDataset) -> tuple[list[int], list[int]]:

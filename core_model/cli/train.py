@@ -12,7 +12,8 @@ from pathlib import Path
 from ..model.backbone import BACKBONE_HELP
 from ..model.config import make_config
 from ..runtime.precision import add_dtype_argument
-from ..training.train import TrainConfig, parse_sizes, seeds_summary, train
+from ..training.train import seeds_summary, train
+from ..training.train_config import TrainConfig, parse_sizes
 from ..training.uniter_init import parse_layers
 
 

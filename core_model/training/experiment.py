@@ -25,7 +25,9 @@ from ..model.checkpoint import load_checkpoint
 from ..model.config import make_config
 from ..scoring.evaluate import accuracy_by_kind, predict
 from .pretrain import PretrainConfig, detector_accuracy, pretrain
-from .train import STATE_FILE, TrainConfig, train
+from .run_folder import STATE_FILE
+from .train import train
+from .train_config import TrainConfig
 
 
 @dataclass(frozen=True)

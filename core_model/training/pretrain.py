@@ -41,6 +41,8 @@ from ..model.model import Batch, TargetDependentUniter
 from ..model.tokenizer import InstructionTokenizer
 from ..runtime.precision import autocast
 from .ipot import ot_distance
+from .optimizer import learning_rate, make_optimizer
+from .start import start_weights
 
 TASKS = ("itm", "mlm", "mrfr", "mrc", "rac")
 THUMBNAIL = 6   # MRFR target for crops: the region's 6x6 colour thumbnail (108 values)
@@ -392,7 +394,6 @@ def detector_accuracy(run: str | Path, root: str | Path, split: str = "test") ->
 def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig,
              cfg: PretrainConfig, *, resume: bool = False, progress: bool = True,
              stop_at: int | None = None, command: str | None = None) -> dict:
-    from .train import learning_rate, make_optimizer, start_weights
     started = time.time()
     out = Path(out)
     state_path = out / "latest.pt"

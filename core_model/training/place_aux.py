@@ -1,0 +1,59 @@
+"""The auxiliary place loss (--place-aux): training-only heads that name places."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..data.dataset import DataConfigError, MLUFIDataset
+
+
+class PlaceHeads(torch.nn.Module):
+    """Training-only linear heads on the target token's final state: which place (bin, shelf)
+    the instruction names (or that it names none), and which the candidate lies in. Matching the
+    two is what "in the upper left box" asks for, but that match is a product of two features a
+    model that has not learnt them does not carry: a saddle. Trained on swapped-box pairs alone,
+    the demo model that came before these heads stays at log 2; with these two first-order
+    targets it leaves it within 300 steps (docs/results.md). The heads are not part of the
+    checkpoint's model."""
+
+    def __init__(self, hidden_size: int, num_places: int):
+        super().__init__()
+        self.named = torch.nn.Linear(hidden_size, num_places + 1)  # the last: none named
+        self.own = torch.nn.Linear(hidden_size, num_places)
+
+    def loss(self, target_state: torch.Tensor, named: torch.Tensor,
+             own: torch.Tensor) -> torch.Tensor:
+        """Mean cross-entropy of each head over the samples that have its label (-1: none)."""
+        total = target_state.new_zeros((), dtype=torch.float32)
+        for head, labels in ((self.named, named), (self.own, own)):
+            known = labels >= 0
+            if known.any():
+                total = total + F.cross_entropy(head(target_state[known]).float(), labels[known])
+        return total
+
+
+def place_heads_for(train_set: MLUFIDataset, hidden_size: int) -> tuple[PlaceHeads, np.ndarray]:
+    """The heads and the [N, 2] (named, own) place labels of the train split."""
+    places = train_set.places()
+    named, own = train_set.place_labels(places)
+    if not places or (named[named >= 0] == len(places)).all():
+        raise DataConfigError(
+            f"--place-aux needs data that records where each object lies and which place each "
+            f"instruction names (tdu synth data does); {train_set.root} {train_set.split} has "
+            f"{len(places)} places and {int(((named >= 0) & (named < len(places))).sum())} "
+            f"instructions naming one")
+    return PlaceHeads(hidden_size, len(places)), np.stack([named, own], axis=1)
+
+
+def add_place_heads(optimizer: torch.optim.Optimizer, train_set: MLUFIDataset, hidden_size: int,
+                    seed: int) -> tuple[PlaceHeads, np.ndarray]:
+    """`place_heads_for`, drawn under `seed` apart from the run's random stream (so its dropout
+    draws are those of a run without them), trained by `optimizer` without weight decay."""
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        heads, labels = place_heads_for(train_set, hidden_size)
+    optimizer.add_param_group({"params": list(heads.parameters()), "weight_decay": 0.0,
+                               "lr_scale": 1.0})
+    return heads, labels

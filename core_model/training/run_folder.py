@@ -1,0 +1,55 @@
+"""A fine-tuning run's folder, written by rank 0 only:
+
+  train_config.json      the command, model and train configs, data, world size, split sizes
+  metrics.jsonl          one JSON object per log step and per evaluation
+  latest/                checkpoint + trainer_state.pt (optimizer, schedule, data position, RNG)
+  best/                  checkpoint at the best validation accuracy so far
+  summary.json           written at the end: best step, its validation and test accuracy
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from ..model.checkpoint import drop_records_after, save_checkpoint
+from ..model.model import TargetDependentUniter
+from ..model.tokenizer import InstructionTokenizer
+
+STATE_FILE = "trainer_state.pt"
+
+
+class Run:
+    """The run folder: metrics log, JSON files and checkpoints; on other ranks, nothing."""
+
+    def __init__(self, out: Path, rank: int):
+        self.out, self.rank = out, rank
+        if rank == 0:
+            out.mkdir(parents=True, exist_ok=True)
+
+    def log(self, record: dict) -> None:
+        if self.rank == 0:
+            with open(self.out / "metrics.jsonl", "a") as f:
+                f.write(json.dumps(record) + "\n")
+
+    def drop_records_after(self, step: int) -> None:
+        """A resumed run forgets what it logged after its last saved step."""
+        if self.rank == 0:
+            drop_records_after(self.out / "metrics.jsonl", step)
+
+    def write(self, name: str, content: dict) -> None:
+        if self.rank == 0:
+            (self.out / name).write_text(json.dumps(content, indent=2))
+
+    def save(self, name: str, model: TargetDependentUniter, tokenizer: InstructionTokenizer,
+             extra: dict, state: dict | None = None) -> None:
+        """A checkpoint in OUT/name, with the trainer state beside it when given."""
+        if self.rank != 0:
+            return
+        folder = save_checkpoint(self.out / name, model, tokenizer, extra=extra)
+        if state is not None:
+            tmp = folder / (STATE_FILE + ".tmp")
+            torch.save(state, tmp)
+            tmp.replace(folder / STATE_FILE)

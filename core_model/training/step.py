@@ -1,0 +1,73 @@
+"""One optimizer step of fine-tuning, and the batches the steps take in turn."""
+
+from __future__ import annotations
+
+import torch
+import torch.distributed as dist
+
+from ..data.dataset import MLUFIDataset, training_order
+from ..model.model import Batch, ModelOutput, TargetDependentUniter
+from .place_aux import PlaceHeads
+from .train_config import TrainConfig
+
+
+def set_region_encoder_frozen(model: TargetDependentUniter, frozen: bool) -> None:
+    for p in model.region_encoder.parameters():
+        p.requires_grad_(not frozen)
+
+
+def train_mode(model: TargetDependentUniter, frozen_region_encoder: bool) -> None:
+    """Dropout on; a frozen region encoder stays in eval mode (its BatchNorm statistics fixed)."""
+    model.train()
+    if frozen_region_encoder:
+        model.region_encoder.eval()
+
+
+class Batches:
+    """The train split's batches in `training_order`, looked up by step, so a resumed run takes
+    the same ones; each rank takes its shard of a batch."""
+
+    def __init__(self, dataset: MLUFIDataset, cfg: TrainConfig, rank: int = 0, world: int = 1):
+        self.dataset, self.cfg, self.rank, self.world = dataset, cfg, rank, world
+        self.per_epoch = len(training_order(dataset, cfg.batch_size, 0, cfg.seed, cfg.per_image))
+        self.epoch, self.order = -1, []
+
+    def shard(self, step: int) -> list[int]:
+        """This rank's sample indices of the batch for `step`."""
+        epoch, position = divmod(step, self.per_epoch)
+        if epoch != self.epoch:
+            self.order = training_order(self.dataset, self.cfg.batch_size, epoch, self.cfg.seed,
+                                        self.cfg.per_image, self.cfg.bucket_pool)
+            self.epoch = epoch
+        indices = self.order[position]
+        size = len(indices) // self.world
+        return indices[self.rank * size:(self.rank + 1) * size]
+
+
+def train_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: Batch, lr: float,
+               cfg: TrainConfig, amp: torch.autocast,
+               place: tuple[PlaceHeads, torch.Tensor] | None = None, world: int = 1
+               ) -> tuple[ModelOutput, torch.Tensor, torch.Tensor]:
+    """One optimizer step as `tdu train` takes it (bench/bench_train.py times this function):
+    (the model's output, the place loss or 0, the gradient norm before clipping). `place`: the
+    place heads and the batch's [B, 2] labels; `model` may be DDP-wrapped."""
+    for group in optimizer.param_groups:
+        group["lr"] = lr * group.get("lr_scale", 1.0)
+    place_loss = torch.zeros(())
+    with amp:
+        out = model(batch, output_hidden=place is not None)
+        loss = out.loss
+        if place is not None:
+            heads, labels = place
+            place_loss = heads.loss(out.hidden[:, batch.input_ids.shape[1]], labels[:, 0],
+                                    labels[:, 1])
+            loss = loss + cfg.place_aux * place_loss
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if place is not None and world > 1:  # outside DDP: average their gradients here
+        for p in place[0].parameters():
+            dist.all_reduce(p.grad)
+            p.grad /= world
+    grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
+    optimizer.step()
+    return out, place_loss.detach(), grad_norm
