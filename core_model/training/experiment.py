@@ -24,8 +24,9 @@ from ..data.dataset import split_for_checkpoint
 from ..model.checkpoint import load_checkpoint
 from ..model.config import make_config
 from ..scoring.evaluate import accuracy_by_kind, predict
-from .pretrain import PretrainConfig, detector_accuracy, pretrain
+from .pretrain import PretrainConfig, detector_accuracy, parse_mix, pretrain
 from .run_folder import STATE_FILE
+from .setting import setting
 from .train import train
 from .train_config import TrainConfig
 
@@ -53,37 +54,68 @@ METHODS: dict[str, Method] = {
 }
 
 
+def parse_seeds(text: str) -> int | dict[str, int]:
+    """"2" -> 2, "tabletop:2,room:5" -> {"tabletop": 2, "room": 5}."""
+    try:
+        if ":" not in text:
+            return int(text)
+        return {d: int(n) for d, _, n in (part.partition(":") for part in text.split(","))}
+    except ValueError:
+        raise ValueError(f"--seeds wants a count or domain:count pairs (tabletop:2,room:5), got "
+                         f"{text!r}") from None
+
+
+def comma_separated(text: str) -> tuple[str, ...]:
+    """"a,b" -> ("a", "b")."""
+    return tuple(text.split(","))
+
+
 @dataclass
 class ExperimentConfig:
-    domains: tuple[str, ...] = ("tabletop", "room")
-    seeds: int | dict[str, int] = 2  # per cell, or per domain (a small one needs more)
-    config: str = "demo"
-    methods: tuple[str, ...] = tuple(METHODS)
-    data_root: Path = Path("data/table2")
-    out: Path = Path("runs/table2")
-    report: Path = Path("docs/results.md")
-    images: dict[str, int] = field(default_factory=lambda: {"tabletop": 320, "room": 600})
-    pretrain_images: dict[str, int] = field(default_factory=lambda: {"tabletop": 240,
-                                                                     "room": 400})
-    sizes: dict[str, dict[str, int]] = field(default_factory=lambda: {
-        "tabletop": {"train": 20_000, "validation": 710, "test": 612},
-        "room": {"train": 2_048, "validation": 210, "test": 232}})
-    steps: int = 1_500
-    batch_size: int = 32
-    lr: float = 5e-4
-    eval_every: int = 500
-    detector_steps: int = 800         # the generic detector, on the pretraining corpus
-    domain_detector_steps: int = 300  # its fine-tuning on one domain's train split
-    pretrain_steps: int = 1_500
+    """The whole table's recipe; each field's help is its `tdu experiment` flag's
+    (core_model/training/setting.py)."""
+
+    domains: tuple[str, ...] = setting(("tabletop", "room"), "generated domains, comma "
+                                       "separated", parse=comma_separated)
+    seeds: int | dict[str, int] = setting(2, "seeds per cell, or per domain: tabletop:2,room:5",
+                                          parse=parse_seeds)   # a small domain needs more
+    config: str = setting("demo", "model config of every run: paper, demo or a JSON file")
+    methods: tuple[str, ...] = setting(tuple(METHODS), f"subset of {', '.join(METHODS)}",
+                                       parse=comma_separated)
+    data_root: Path = setting(Path("data/table2"), "where the generated domains are written")
+    out: Path = setting(Path("runs/table2"), "run folders, one per stage and cell")
+    report: Path = setting(Path("docs/results.md"), "the Markdown file the table is written to")
+    images: dict[str, int] = setting(help="images generated per domain", flag=None,
+                                     factory=lambda: {"tabletop": 320, "room": 600})
+    pretrain_images: dict[str, int] = setting(
+        help="images generated per domain for the pretraining corpus", flag=None,
+        factory=lambda: {"tabletop": 240, "room": 400})
+    sizes: dict[str, dict[str, int]] = setting(
+        help="samples per split of each domain (tdu train --sizes)", flag=None,
+        factory=lambda: {"tabletop": {"train": 20_000, "validation": 710, "test": 612},
+                         "room": {"train": 2_048, "validation": 210, "test": 232}})
+    steps: int = setting(1_500, "fine-tuning steps of each run")
+    batch_size: int = setting(32, "fine-tuning batch size")
+    lr: float = setting(5e-4, "fine-tuning peak learning rate")
+    eval_every: int = setting(500, "fine-tuning evaluates every this many steps")
+    detector_steps: int = setting(800, "steps of the generic detector, on the pretraining corpus")
+    domain_detector_steps: int = setting(300, "steps of its fine-tuning on one domain's train "
+                                         "split")
+    pretrain_steps: int = setting(1_500, "steps of the transformer's pretraining")
     # Matching alone, every negative from the pair's own image, no OT: the recipe that teaches
     # grounding here (docs/results.md, H9). UNITER's four tasks, as Table II first ran them:
     # pretrain_mix {"itm": 2, "mlm": 2, "mrfr": 1, "mrc": 1}, itm_hard_negatives 0.5, ot_weight 0.1.
-    pretrain_mix: dict[str, float] = field(default_factory=lambda: {"itm": 1})
-    itm_hard_negatives: float = 1.0
-    ot_weight: float = 0.0
-    augment_detector: bool = False    # RAC with random flip, shift, scale and brightness
-    precision: str = "auto"           # every stage's --dtype (core_model/runtime/precision.py)
-    workers: int = 2
+    pretrain_mix: dict[str, float] = setting(
+        help="pretraining tasks and ratios, as tdu pretrain --mix", parse=parse_mix,
+        factory=lambda: {"itm": 1.0})
+    itm_hard_negatives: float = setting(1.0, "share of ITM negatives from the pair's own image "
+                                        "(1 grounds best: docs/results.md)")
+    ot_weight: float = setting(0.0, "weight of pretraining's word-region OT alignment")
+    augment_detector: bool = setting(False, "train both detectors with random flip, shift, scale "
+                                     "and brightness of the crops (tdu pretrain --augment)")
+    precision: str = setting("auto", "every stage's --dtype (core_model/runtime/precision.py)",
+                             flag=None)
+    workers: int = setting(2, "processes that generate the data", flag=None)
 
 
 def pretraining_text(cfg: ExperimentConfig) -> str:

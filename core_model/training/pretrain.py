@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +27,7 @@ from ..data.boxes import iou_matrix
 from ..data.dataset import ImageRegions, detect_regions, image_regions
 from ..data.pfnpic import load_split
 from ..data.samples import label_regions, stable_seed
-from ..model.backbone import VisionBackbone, open_backbone, with_backbone
+from ..model.backbone import BACKBONE_HELP, VisionBackbone, open_backbone, with_backbone
 from ..model.batching import pad_ids, pad_index
 from ..model.checkpoint import (
     CheckpointError,
@@ -42,42 +42,65 @@ from ..model.tokenizer import InstructionTokenizer
 from ..runtime.precision import autocast
 from .ipot import ot_distance
 from .optimizer import learning_rate, make_optimizer
+from .setting import setting
 from .start import start_weights
 
 TASKS = ("itm", "mlm", "mrfr", "mrc", "rac")
 THUMBNAIL = 6   # MRFR target for crops: the region's 6x6 colour thumbnail (108 values)
 
 
+def parse_mix(text: str) -> dict[str, float]:
+    """"itm:2,mlm:2" -> {"itm": 2.0, "mlm": 2.0}: tasks and their mixing ratios."""
+    mix = {}
+    for part in text.split(","):
+        name, _, weight = part.partition(":")
+        if name not in TASKS or not weight:
+            raise SystemExit(f"--mix wants task:weight pairs over {', '.join(TASKS)}; got {part!r}")
+        mix[name] = float(weight)
+    return mix
+
+
 @dataclass
 class PretrainConfig:
-    steps: int = 20_000
-    batch_size: int = 32
-    lr: float = 5e-4
-    betas: tuple[float, float] = (0.9, 0.98)
-    eps: float = 1e-6
-    weight_decay: float = 0.01
-    warmup: float = 0.1
-    clip: float = 2.0
-    mix: dict[str, float] = field(default_factory=lambda: {"itm": 2, "mlm": 2, "mrfr": 1,
-                                                           "mrc": 1, "rac": 2})
-    mask_prob: float = 0.15
-    itm_hard_negatives: float = 0.5   # share of ITM negatives that are another region of the
-    #                                   same image (the fine-tuning task); the rest swap images
-    itm_object_negatives: bool = False  # those same-image negatives cover another object, so
-    #                                     matching must read the words, not only objectness
-    ot_weight: float = 0.1
-    seed: int = 0
-    data_seed: int = 0
-    precision: str = "auto"       # --dtype (core_model/runtime/precision.py); older runs: bf16, fp32
-    log_every: int = 50
-    save_every: int = 1_000
-    init: str | None = None               # a run or checkpoint to start from (e.g. a detector)
-    region_encoder_init: str | None = None  # take only the region CNN of this run (a detector
-    #                                         under a transformer of another size)
-    freeze_region_encoder: bool = False   # pretrain the transformer on fixed region features
-    augment: bool = False                 # rac: random flip, shift, scale and brightness per crop
-    backbone: str | None = None           # a local vision model's folder (frozen): its pooled
-    #                                       features are the regions'
+    """UNITER's pretraining recipe at tdu's scale; each field's help is its `tdu pretrain` flag's
+    (core_model/training/setting.py)."""
+
+    steps: int = setting(20_000, "optimizer steps")
+    batch_size: int = setting(32, "image-text pairs per step")
+    lr: float = setting(5e-4, "peak learning rate")
+    betas: tuple[float, float] = setting((0.9, 0.98), "AdamW's betas", flag=None)
+    eps: float = setting(1e-6, "AdamW's epsilon", flag=None)
+    weight_decay: float = setting(0.01, "AdamW's weight decay", flag=None)
+    warmup: float = setting(0.1, "fraction of the steps")
+    clip: float = setting(2.0, "gradient norm clip", flag=None)
+    mix: dict[str, float] = setting(
+        help="task mixing ratios, e.g. itm:2,mlm:2,mrfr:1,mrc:1", parse=parse_mix,
+        factory=lambda: {"itm": 2.0, "mlm": 2.0, "mrfr": 1.0, "mrc": 1.0, "rac": 2.0})
+    mask_prob: float = setting(0.15, "chance that MLM, MRFR and MRC mask a piece or a region",
+                               flag=None)
+    itm_hard_negatives: float = setting(0.5, "share of ITM negatives that are another region of "
+                                        "the same image (the fine-tuning task); the rest swap "
+                                        "images")
+    itm_object_negatives: bool = setting(False, "same-image ITM negatives lie on another object, "
+                                         "not on background")
+    ot_weight: float = setting(0.1, "weight of ITM's word-region alignment by optimal transport")
+    seed: int = setting(0, "seed of the weights and of each step's task, pairs and masks")
+    data_seed: int = setting(0, "seed of the simulated detector and the scene descriptions' "
+                             "regions")
+    precision: str = setting("auto", "--dtype (core_model/runtime/precision.py); older runs: "
+                             "bf16, fp32", flag=None)
+    log_every: int = setting(50, "write a metrics line every this many steps", flag=None)
+    save_every: int = setting(1_000, "save RUN/backbone and RUN/latest.pt every this many steps")
+    init: str | None = setting(None, "run or checkpoint to start from")
+    region_encoder_init: str | None = setting(
+        None, "take only the region CNN from this run or checkpoint (e.g. a detector under a "
+        "transformer with another number of layers)", flag="--region-encoder", metavar="RUN")
+    freeze_region_encoder: bool = setting(False, "keep the region CNN fixed (e.g. a detector "
+                                          "from an earlier run)")
+    augment: bool = setting(False, "rac: flip, shift, scale and brighten each crop at random, so "
+                            "the region CNN generalises beyond the training crops")
+    backbone: str | None = setting(None, BACKBONE_HELP + " (frozen in pretraining)",
+                                   metavar="DIR")
 
 
 @dataclass

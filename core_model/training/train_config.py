@@ -27,7 +27,7 @@ def parse_sizes(text: str | None) -> dict[str, int | str | None]:
 
 @dataclass
 class TrainConfig:
-    """Table I of the paper; warm-up and clipping as UNITER's fine-tuning configs (notes §5)."""
+    """Table I of the paper; warm-up and clipping as UNITER's fine-tuning configs."""
 
     steps: int = setting(20_000, "optimizer steps")
     batch_size: int = setting(8, "samples per step, over all processes")
