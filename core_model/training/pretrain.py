@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -417,6 +418,9 @@ def detector_accuracy(run: str | Path, root: str | Path, split: str = "test") ->
 def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig,
              cfg: PretrainConfig, *, resume: bool = False, progress: bool = True,
              stop_at: int | None = None, command: str | None = None) -> dict:
+    """Pretrain on the train splits of `roots`; returns the summary written to summary.json.
+
+    stop_at: leave after that step with the run resumable (RUN/latest.pt)."""
     started = time.time()
     out = Path(out)
     state_path = out / "latest.pt"
@@ -429,6 +433,46 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
         model_config = with_backbone(model_config, vision)
     corpus = PretrainCorpus(roots, model_config, tokenizer, seed=cfg.data_seed, progress=progress,
                             backbone=vision)
+    model = pretraining_model(model_config, cfg, corpus, tokenizer, vision)
+    optimizer = make_optimizer(model, cfg)
+    step, wall = restore(state_path, model, optimizer) if resume else (0, 0.0)
+    out.mkdir(parents=True, exist_ok=True)
+    if resume:
+        drop_records_after(out / "metrics.jsonl", step)
+    else:
+        (out / "pretrain_config.json").write_text(json.dumps(
+            {"command": command, "model": model_config.to_dict(), "pretrain": asdict(cfg),
+             "data": [str(r) for r in roots], "pairs": len(corpus.pairs),
+             "images": len(corpus.images)}, indent=2))
+    names = [t for t in TASKS if cfg.mix.get(t, 0) > 0]
+    amp = autocast(cfg.precision)
+    last = min(cfg.steps, stop_at or cfg.steps)
+    losses: dict[str, list[float]] = {t: [] for t in names}
+    bar = tqdm(total=cfg.steps, initial=step, disable=not progress, desc="pretrain")
+    tick = time.perf_counter()
+    while step < last:
+        task, loss = pretrain_step(model, optimizer, corpus, cfg, step, names, amp)
+        step += 1
+        losses[task].append(loss)
+        bar.update(1)
+        if step % cfg.log_every == 0 or step == last:
+            log_losses(out, bar, step, losses, cfg.log_every * cfg.batch_size /
+                       max(time.perf_counter() - tick, 1e-9))
+            losses = {t: [] for t in names}
+            tick = time.perf_counter()
+        if step % cfg.save_every == 0 or step == last:
+            save(out, model, optimizer, tokenizer, cfg, step, lambda: wall + time.time() - started)
+    bar.close()
+    summary = {"steps": step, "pairs": len(corpus.pairs), "backbone": str(out / "backbone"),
+               "wall_seconds": wall + time.time() - started}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def pretraining_model(model_config: ModelConfig, cfg: PretrainConfig, corpus: PretrainCorpus,
+                      tokenizer: InstructionTokenizer, vision: VisionBackbone | None
+                      ) -> Pretrainer:
+    """The backbone where cfg starts it (a run's task heads too), under the task heads."""
     if cfg.freeze_region_encoder and cfg.mix.get("rac", 0) > 0:
         raise ValueError("region attribute classification (rac) trains the region encoder; "
                          "drop it from --mix or do not freeze the encoder")
@@ -440,65 +484,59 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
     model = Pretrainer(backbone, len(corpus.kinds), len(corpus.colours))
     if cfg.init:
         heads_from(model, Path(cfg.init))
-    optimizer = make_optimizer(model, cfg)
-    step, wall = 0, 0.0
-    if resume:
-        state = load_training_state(state_path)
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        step, wall = state["step"], state.get("wall_seconds", 0.0)
-        torch.set_rng_state(state["torch_rng"])
-    out.mkdir(parents=True, exist_ok=True)
-    if resume:
-        drop_records_after(out / "metrics.jsonl", step)
-    else:
-        (out / "pretrain_config.json").write_text(json.dumps(
-            {"command": command, "model": model_config.to_dict(), "pretrain": asdict(cfg),
-             "data": [str(r) for r in roots], "pairs": len(corpus.pairs),
-             "images": len(corpus.images)}, indent=2))
-    names = [t for t in TASKS if cfg.mix.get(t, 0) > 0]
+    return model
+
+
+def restore(state_path: Path, model: Pretrainer, optimizer: torch.optim.Optimizer
+            ) -> tuple[int, float]:
+    """Load RUN/latest.pt into the model, optimizer and RNG: (its step, its wall seconds)."""
+    state = load_training_state(state_path)
+    model.load_state_dict(state["model"])
+    optimizer.load_state_dict(state["optimizer"])
+    torch.set_rng_state(state["torch_rng"])
+    return state["step"], state.get("wall_seconds", 0.0)
+
+
+def pretrain_step(model: Pretrainer, optimizer: torch.optim.Optimizer, corpus: PretrainCorpus,
+                  cfg: PretrainConfig, step: int, names: list[str], amp: torch.autocast
+                  ) -> tuple[str, float]:
+    """One optimizer step on the task and pairs that `step` draws (a function of cfg.seed and
+    the step, so a resumed run draws the same): (the task, its loss)."""
+    rng = np.random.default_rng(stable_seed(cfg.seed, "pretrain step", step))
+    gen = torch.Generator().manual_seed(stable_seed(cfg.seed, "masks", step) % 2 ** 63)
     weights = np.array([cfg.mix[t] for t in names], float)
-    amp = autocast(cfg.precision)
-    last = min(cfg.steps, stop_at or cfg.steps)
-    losses: dict[str, list[float]] = {t: [] for t in names}
-    bar = tqdm(total=cfg.steps, initial=step, disable=not progress, desc="pretrain")
-    tick = time.perf_counter()
-    while step < last:
-        rng = np.random.default_rng(stable_seed(cfg.seed, "pretrain step", step))
-        gen = torch.Generator().manual_seed(stable_seed(cfg.seed, "masks", step) % 2 ** 63)
-        task = names[int(rng.choice(len(names), p=weights / weights.sum()))]
-        chosen = [corpus.pairs[i] for i in rng.integers(len(corpus.pairs), size=cfg.batch_size)]
-        model.train()
-        for group in optimizer.param_groups:
-            group["lr"] = learning_rate(step, cfg)
-        with amp:
-            loss = task_loss(model, corpus, task, chosen, cfg, rng, gen)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
-        optimizer.step()
-        step += 1
-        losses[task].append(float(loss.detach()))
-        bar.update(1)
-        if step % cfg.log_every == 0 or step == last:
-            record = {"step": step, "samples_per_s": cfg.log_every * cfg.batch_size /
-                      max(time.perf_counter() - tick, 1e-9)}
-            record.update({f"loss_{t}": float(np.mean(v)) for t, v in losses.items() if v})
-            with open(out / "metrics.jsonl", "a") as f:
-                f.write(json.dumps(record) + "\n")
-            bar.set_postfix({k[5:]: f"{v:.3f}" for k, v in record.items() if k.startswith("loss")})
-            losses = {t: [] for t in names}
-            tick = time.perf_counter()
-        if step % cfg.save_every == 0 or step == last:
-            save_checkpoint(out / "backbone", model.backbone, tokenizer,
-                            extra={"pretrain_step": step, "pretrain_config": asdict(cfg)})
-            tmp = out / "latest.pt.tmp"
-            torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                        "step": step, "torch_rng": torch.get_rng_state(),
-                        "wall_seconds": wall + time.time() - started}, tmp)
-            tmp.replace(state_path)
-    bar.close()
-    summary = {"steps": step, "pairs": len(corpus.pairs), "backbone": str(out / "backbone"),
-               "wall_seconds": wall + time.time() - started}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    return summary
+    task = names[int(rng.choice(len(names), p=weights / weights.sum()))]
+    chosen = [corpus.pairs[i] for i in rng.integers(len(corpus.pairs), size=cfg.batch_size)]
+    model.train()
+    for group in optimizer.param_groups:
+        group["lr"] = learning_rate(step, cfg)
+    with amp:
+        loss = task_loss(model, corpus, task, chosen, cfg, rng, gen)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
+    optimizer.step()
+    return task, float(loss.detach())
+
+
+def log_losses(out: Path, bar: tqdm, step: int, losses: dict[str, list[float]],
+               samples_per_s: float) -> None:
+    """A metrics line: each task's mean loss since the last line, also on the progress bar."""
+    record = {"step": step, "samples_per_s": samples_per_s}
+    record.update({f"loss_{t}": float(np.mean(v)) for t, v in losses.items() if v})
+    with open(out / "metrics.jsonl", "a") as f:
+        f.write(json.dumps(record) + "\n")
+    bar.set_postfix({k[5:]: f"{v:.3f}" for k, v in record.items() if k.startswith("loss")})
+
+
+def save(out: Path, model: Pretrainer, optimizer: torch.optim.Optimizer,
+         tokenizer: InstructionTokenizer, cfg: PretrainConfig, step: int,
+         wall_seconds: Callable[[], float]) -> None:
+    """RUN/backbone, the checkpoint fine-tuning reads, and RUN/latest.pt, what resume reads."""
+    save_checkpoint(out / "backbone", model.backbone, tokenizer,
+                    extra={"pretrain_step": step, "pretrain_config": asdict(cfg)})
+    tmp = out / "latest.pt.tmp"
+    torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                "step": step, "torch_rng": torch.get_rng_state(),
+                "wall_seconds": wall_seconds()}, tmp)
+    tmp.replace(out / "latest.pt")
