@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +28,7 @@ from ..data.boxes import iou_matrix
 from ..data.dataset import ImageRegions, detect_regions, image_regions
 from ..data.formats import read_split
 from ..data.samples import label_regions, stable_seed
-from ..model.backbone import VisionBackbone, open_backbone, with_backbone
+from ..model.backbone import BACKBONE_HELP, VisionBackbone, open_backbone, with_backbone
 from ..model.batching import pad_ids, pad_index
 from ..model.checkpoint import (
     BACKBONE_DIR,
@@ -42,41 +43,66 @@ from ..model.model import Batch, TargetDependentUniter
 from ..model.tokenizer import InstructionTokenizer
 from ..runtime.precision import autocast
 from .ipot import ot_distance
+from .optimizer import learning_rate, make_optimizer
+from .setting import setting
+from .start import start_weights
 
 TASKS = ("itm", "mlm", "mrfr", "mrc", "rac")
 THUMBNAIL = 6   # MRFR target for crops: the region's 6x6 colour thumbnail (108 values)
 
 
+def parse_mix(text: str) -> dict[str, float]:
+    """"itm:2,mlm:2" -> {"itm": 2.0, "mlm": 2.0}: tasks and their mixing ratios."""
+    mix = {}
+    for part in text.split(","):
+        name, _, weight = part.partition(":")
+        if name not in TASKS or not weight:
+            raise SystemExit(f"--mix wants task:weight pairs over {', '.join(TASKS)}; got {part!r}")
+        mix[name] = float(weight)
+    return mix
+
+
 @dataclass
 class PretrainConfig:
-    steps: int = 20_000
-    batch_size: int = 32
-    lr: float = 5e-4
-    betas: tuple[float, float] = (0.9, 0.98)
-    eps: float = 1e-6
-    weight_decay: float = 0.01
-    warmup: float = 0.1
-    clip: float = 2.0
-    mix: dict[str, float] = field(default_factory=lambda: {"itm": 2, "mlm": 2, "mrfr": 1,
-                                                           "mrc": 1, "rac": 2})
-    mask_prob: float = 0.15
-    itm_hard_negatives: float = 0.5   # share of ITM negatives that are another region of the
-    #                                   same image (the fine-tuning task); the rest swap images
-    itm_object_negatives: bool = False  # those same-image negatives cover another object, so
-    #                                     matching must read the words, not only objectness
-    ot_weight: float = 0.1
-    seed: int = 0
-    data_seed: int = 0
-    precision: str = "auto"       # --dtype (core_model/runtime/precision.py); older runs: bf16, fp32
-    log_every: int = 50
-    save_every: int = 1_000
-    init: str | None = None               # a run or checkpoint to start from (e.g. a detector)
-    region_encoder_init: str | None = None  # take only the region CNN of this run (a detector
-    #                                         under a transformer of another size)
-    freeze_region_encoder: bool = False   # pretrain the transformer on fixed region features
-    augment: bool = False                 # rac: random flip, shift, scale and brightness per crop
-    backbone: str | None = None           # a local vision model's folder (frozen): its pooled
-    #                                       features are the regions'
+    """UNITER's pretraining recipe at tdu's scale; each field's help is its `tdu pretrain` flag's
+    (core_model/training/setting.py)."""
+
+    steps: int = setting(20_000, "optimizer steps")
+    batch_size: int = setting(32, "image-text pairs per step")
+    lr: float = setting(5e-4, "peak learning rate")
+    betas: tuple[float, float] = setting((0.9, 0.98), "AdamW's betas", flag=None)
+    eps: float = setting(1e-6, "AdamW's epsilon", flag=None)
+    weight_decay: float = setting(0.01, "AdamW's weight decay", flag=None)
+    warmup: float = setting(0.1, "fraction of the steps")
+    clip: float = setting(2.0, "gradient norm clip", flag=None)
+    mix: dict[str, float] = setting(
+        help="task mixing ratios, e.g. itm:2,mlm:2,mrfr:1,mrc:1", parse=parse_mix,
+        factory=lambda: {"itm": 2.0, "mlm": 2.0, "mrfr": 1.0, "mrc": 1.0, "rac": 2.0})
+    mask_prob: float = setting(0.15, "chance that MLM, MRFR and MRC mask a piece or a region",
+                               flag=None)
+    itm_hard_negatives: float = setting(0.5, "share of ITM negatives that are another region of "
+                                        "the same image (the fine-tuning task); the rest swap "
+                                        "images")
+    itm_object_negatives: bool = setting(False, "same-image ITM negatives lie on another object, "
+                                         "not on background")
+    ot_weight: float = setting(0.1, "weight of ITM's word-region alignment by optimal transport")
+    seed: int = setting(0, "seed of the weights and of each step's task, pairs and masks")
+    data_seed: int = setting(0, "seed of the simulated detector and the scene descriptions' "
+                             "regions")
+    precision: str = setting("auto", "--dtype (core_model/runtime/precision.py); older runs: "
+                             "bf16, fp32", flag=None)
+    log_every: int = setting(50, "write a metrics line every this many steps", flag=None)
+    save_every: int = setting(1_000, "save RUN/backbone and RUN/latest.pt every this many steps")
+    init: str | None = setting(None, "run or checkpoint to start from")
+    region_encoder_init: str | None = setting(
+        None, "take only the region CNN from this run or checkpoint (e.g. a detector under a "
+        "transformer with another number of layers)", flag="--region-encoder", metavar="RUN")
+    freeze_region_encoder: bool = setting(False, "keep the region CNN fixed (e.g. a detector "
+                                          "from an earlier run)")
+    augment: bool = setting(False, "rac: flip, shift, scale and brighten each crop at random, so "
+                            "the region CNN generalises beyond the training crops")
+    backbone: str | None = setting(None, BACKBONE_HELP + " (frozen in pretraining)",
+                                   metavar="DIR")
 
 
 @dataclass
@@ -393,7 +419,9 @@ def detector_accuracy(run: str | Path, root: str | Path, split: str = "test") ->
 def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig,
              cfg: PretrainConfig, *, resume: bool = False, progress: bool = True,
              stop_at: int | None = None, command: str | None = None) -> dict:
-    from .train import learning_rate, make_optimizer, start_weights
+    """Pretrain on the train splits of `roots`; returns the summary written to summary.json.
+
+    stop_at: leave after that step with the run resumable (RUN/latest.pt)."""
     started = time.time()
     out = Path(out)
     state_path = out / "latest.pt"
@@ -406,6 +434,46 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
         model_config = with_backbone(model_config, vision)
     corpus = PretrainCorpus(roots, model_config, tokenizer, seed=cfg.data_seed, progress=progress,
                             backbone=vision)
+    model = pretraining_model(model_config, cfg, corpus, tokenizer, vision)
+    optimizer = make_optimizer(model, cfg)
+    step, wall = restore(state_path, model, optimizer) if resume else (0, 0.0)
+    out.mkdir(parents=True, exist_ok=True)
+    if resume:
+        drop_records_after(out / "metrics.jsonl", step)
+    else:
+        (out / "pretrain_config.json").write_text(json.dumps(
+            {"command": command, "model": model_config.to_dict(), "pretrain": asdict(cfg),
+             "data": [str(r) for r in roots], "pairs": len(corpus.pairs),
+             "images": len(corpus.images)}, indent=2))
+    names = [t for t in TASKS if cfg.mix.get(t, 0) > 0]
+    amp = autocast(cfg.precision)
+    last = min(cfg.steps, stop_at or cfg.steps)
+    losses: dict[str, list[float]] = {t: [] for t in names}
+    bar = tqdm(total=cfg.steps, initial=step, disable=not progress, desc="pretrain")
+    tick = time.perf_counter()
+    while step < last:
+        task, loss = pretrain_step(model, optimizer, corpus, cfg, step, names, amp)
+        step += 1
+        losses[task].append(loss)
+        bar.update(1)
+        if step % cfg.log_every == 0 or step == last:
+            log_losses(out, bar, step, losses, cfg.log_every * cfg.batch_size /
+                       max(time.perf_counter() - tick, 1e-9))
+            losses = {t: [] for t in names}
+            tick = time.perf_counter()
+        if step % cfg.save_every == 0 or step == last:
+            save(out, model, optimizer, tokenizer, cfg, step, lambda: wall + time.time() - started)
+    bar.close()
+    summary = {"steps": step, "pairs": len(corpus.pairs), "backbone": str(out / BACKBONE_DIR),
+               "wall_seconds": wall + time.time() - started}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def pretraining_model(model_config: ModelConfig, cfg: PretrainConfig, corpus: PretrainCorpus,
+                      tokenizer: InstructionTokenizer, vision: VisionBackbone | None
+                      ) -> Pretrainer:
+    """The backbone where cfg starts it (a run's task heads too), under the task heads."""
     if cfg.freeze_region_encoder and cfg.mix.get("rac", 0) > 0:
         raise ValueError("region attribute classification (rac) trains the region encoder; "
                          "drop it from --mix or do not freeze the encoder")
@@ -417,65 +485,59 @@ def pretrain(roots: list[str | Path], out: str | Path, model_config: ModelConfig
     model = Pretrainer(backbone, len(corpus.kinds), len(corpus.colours))
     if cfg.init:
         heads_from(model, Path(cfg.init))
-    optimizer = make_optimizer(model, cfg)
-    step, wall = 0, 0.0
-    if resume:
-        state = load_training_state(state_path)
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        step, wall = state["step"], state.get("wall_seconds", 0.0)
-        torch.set_rng_state(state["torch_rng"])
-    out.mkdir(parents=True, exist_ok=True)
-    if resume:
-        drop_records_after(out / "metrics.jsonl", step)
-    else:
-        (out / "pretrain_config.json").write_text(json.dumps(
-            {"command": command, "model": model_config.to_dict(), "pretrain": asdict(cfg),
-             "data": [str(r) for r in roots], "pairs": len(corpus.pairs),
-             "images": len(corpus.images)}, indent=2))
-    names = [t for t in TASKS if cfg.mix.get(t, 0) > 0]
+    return model
+
+
+def restore(state_path: Path, model: Pretrainer, optimizer: torch.optim.Optimizer
+            ) -> tuple[int, float]:
+    """Load RUN/latest.pt into the model, optimizer and RNG: (its step, its wall seconds)."""
+    state = load_training_state(state_path)
+    model.load_state_dict(state["model"])
+    optimizer.load_state_dict(state["optimizer"])
+    torch.set_rng_state(state["torch_rng"])
+    return state["step"], state.get("wall_seconds", 0.0)
+
+
+def pretrain_step(model: Pretrainer, optimizer: torch.optim.Optimizer, corpus: PretrainCorpus,
+                  cfg: PretrainConfig, step: int, names: list[str], amp: torch.autocast
+                  ) -> tuple[str, float]:
+    """One optimizer step on the task and pairs that `step` draws (a function of cfg.seed and
+    the step, so a resumed run draws the same): (the task, its loss)."""
+    rng = np.random.default_rng(stable_seed(cfg.seed, "pretrain step", step))
+    gen = torch.Generator().manual_seed(stable_seed(cfg.seed, "masks", step) % 2 ** 63)
     weights = np.array([cfg.mix[t] for t in names], float)
-    amp = autocast(cfg.precision)
-    last = min(cfg.steps, stop_at or cfg.steps)
-    losses: dict[str, list[float]] = {t: [] for t in names}
-    bar = tqdm(total=cfg.steps, initial=step, disable=not progress, desc="pretrain")
-    tick = time.perf_counter()
-    while step < last:
-        rng = np.random.default_rng(stable_seed(cfg.seed, "pretrain step", step))
-        gen = torch.Generator().manual_seed(stable_seed(cfg.seed, "masks", step) % 2 ** 63)
-        task = names[int(rng.choice(len(names), p=weights / weights.sum()))]
-        chosen = [corpus.pairs[i] for i in rng.integers(len(corpus.pairs), size=cfg.batch_size)]
-        model.train()
-        for group in optimizer.param_groups:
-            group["lr"] = learning_rate(step, cfg)
-        with amp:
-            loss = task_loss(model, corpus, task, chosen, cfg, rng, gen)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
-        optimizer.step()
-        step += 1
-        losses[task].append(float(loss.detach()))
-        bar.update(1)
-        if step % cfg.log_every == 0 or step == last:
-            record = {"step": step, "samples_per_s": cfg.log_every * cfg.batch_size /
-                      max(time.perf_counter() - tick, 1e-9)}
-            record.update({f"loss_{t}": float(np.mean(v)) for t, v in losses.items() if v})
-            with open(out / "metrics.jsonl", "a") as f:
-                f.write(json.dumps(record) + "\n")
-            bar.set_postfix({k[5:]: f"{v:.3f}" for k, v in record.items() if k.startswith("loss")})
-            losses = {t: [] for t in names}
-            tick = time.perf_counter()
-        if step % cfg.save_every == 0 or step == last:
-            save_checkpoint(out / BACKBONE_DIR, model.backbone, tokenizer,
-                            extra={"pretrain_step": step, "pretrain_config": asdict(cfg)})
-            tmp = out / "latest.pt.tmp"
-            torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                        "step": step, "torch_rng": torch.get_rng_state(),
-                        "wall_seconds": wall + time.time() - started}, tmp)
-            tmp.replace(state_path)
-    bar.close()
-    summary = {"steps": step, "pairs": len(corpus.pairs), "backbone": str(out / BACKBONE_DIR),
-               "wall_seconds": wall + time.time() - started}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    return summary
+    task = names[int(rng.choice(len(names), p=weights / weights.sum()))]
+    chosen = [corpus.pairs[i] for i in rng.integers(len(corpus.pairs), size=cfg.batch_size)]
+    model.train()
+    for group in optimizer.param_groups:
+        group["lr"] = learning_rate(step, cfg)
+    with amp:
+        loss = task_loss(model, corpus, task, chosen, cfg, rng, gen)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
+    optimizer.step()
+    return task, float(loss.detach())
+
+
+def log_losses(out: Path, bar: tqdm, step: int, losses: dict[str, list[float]],
+               samples_per_s: float) -> None:
+    """A metrics line: each task's mean loss since the last line, also on the progress bar."""
+    record = {"step": step, "samples_per_s": samples_per_s}
+    record.update({f"loss_{t}": float(np.mean(v)) for t, v in losses.items() if v})
+    with open(out / "metrics.jsonl", "a") as f:
+        f.write(json.dumps(record) + "\n")
+    bar.set_postfix({k[5:]: f"{v:.3f}" for k, v in record.items() if k.startswith("loss")})
+
+
+def save(out: Path, model: Pretrainer, optimizer: torch.optim.Optimizer,
+         tokenizer: InstructionTokenizer, cfg: PretrainConfig, step: int,
+         wall_seconds: Callable[[], float]) -> None:
+    """RUN/backbone, the checkpoint fine-tuning reads, and RUN/latest.pt, what resume reads."""
+    save_checkpoint(out / BACKBONE_DIR, model.backbone, tokenizer,
+                    extra={"pretrain_step": step, "pretrain_config": asdict(cfg)})
+    tmp = out / "latest.pt.tmp"
+    torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                "step": step, "torch_rng": torch.get_rng_state(),
+                "wall_seconds": wall_seconds()}, tmp)
+    tmp.replace(out / "latest.pt")
