@@ -19,7 +19,8 @@ from core_model.training.pretrain import (
     mask_tokens,
     pretrain,
 )
-from core_model.training.train import TrainConfig, initial_model
+from core_model.training.start import initial_model
+from core_model.training.train_config import TrainConfig
 
 from .test_train import MICRO
 from .toydata import make_toy_dataset

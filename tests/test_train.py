@@ -14,7 +14,9 @@ from core_model.data.dataset import DataConfigError, MLUFIDataset, training_orde
 from core_model.data.samples import Sample
 from core_model.model.checkpoint import CheckpointError, load_checkpoint
 from core_model.scoring.evaluate import accuracy_by_candidate, accuracy_by_kind, confusion
-from core_model.training.train import TrainConfig, learning_rate, train
+from core_model.training.optimizer import learning_rate
+from core_model.training.train import train
+from core_model.training.train_config import TrainConfig
 
 from .toydata import make_toy_dataset
 
@@ -267,7 +269,7 @@ def test_init_from_a_checkpoint_copies_its_weights(toy, tmp_path):
     train(toy, tmp_path / "first", micro_config(), recipe(steps=4), progress=False)
     source, _, _ = load_checkpoint(tmp_path / "first" / "latest")
     from core_model.model.tokenizer import InstructionTokenizer
-    from core_model.training.train import initial_model
+    from core_model.training.start import initial_model
     model = initial_model(micro_config(), recipe(init=str(tmp_path / "first" / "latest")),
                           InstructionTokenizer())
     assert torch.equal(model.pooler.weight, source.pooler.weight)
@@ -289,7 +291,7 @@ def test_init_from_a_checkpoint_copies_its_weights(toy, tmp_path):
 def test_the_geometry_bias_can_learn_faster_than_the_rest():
     """Its own learning-rate multiplier, for a bias grown at zero on a trained model."""
     from core_model.model.architectures import build_model
-    from core_model.training.train import make_optimizer
+    from core_model.training.optimizer import make_optimizer
     model = build_model(micro_config(geometry_bias=True))
     groups = make_optimizer(model, recipe(geometry_lr_scale=10.0)).param_groups
     geometry = {id(p) for p in model.geometry_bias.parameters()}
