@@ -38,6 +38,10 @@ from .suggest import DESCRIPTIONS, Suggestion, suggest
 
 THIN, THICK = -1.0, -2.5   # line radii; negative: screen points, the same at any image size
 BATCH_BYTES = 8 << 20
+# A heatmap's rows repeat the row above, so PNG's "up" filter alone predicts them: about twice
+# as fast as libpng's adaptive choice of filter per row, and no larger (bench/bench_record.py).
+# Level 9 saved 1 KB a picture for 2.5x the time.
+PNG_OPTIONS = [cv2.IMWRITE_PNG_COMPRESSION, 6, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
 
 
 @dataclass(frozen=True)
@@ -210,8 +214,7 @@ def log_attention(rec: rr.RecordingStream, result: ScoreResult, cand: int) -> No
     for entity, layer in ((bp.ATTENTION_MEAN, "mean"), (bp.ATTENTION_ROLLOUT, "rollout")):
         picture = heatmap(word_to_regions(attn, layout, layer, "mean"), rows, cols,
                           highlight=cand)
-        _, png = cv2.imencode(".png", cv2.cvtColor(picture, cv2.COLOR_RGB2BGR),
-                              [cv2.IMWRITE_PNG_COMPRESSION, 6])   # 9: 1 KB less, 2.5x slower
+        _, png = cv2.imencode(".png", cv2.cvtColor(picture, cv2.COLOR_RGB2BGR), PNG_OPTIONS)
         rec.log(entity, rr.EncodedImage(contents=png.tobytes(), media_type="image/png"))
 
 
