@@ -70,7 +70,8 @@ class TrainConfig:
     data_seed: int = setting(0, "seed of the simulated detector and the negative draw")
     features_dir: str | None = setting(None, "folder of per-image .npz region features",
                                        flag="--features")
-    init: str | None = setting(None, "pretraining run or checkpoint to start from")
+    init: str | None = setting(None, "a run (pretraining or fine-tuning) or a checkpoint to "
+                               "start from")
     region_encoder_init: str | None = setting(
         None, "take the region CNN from this run or checkpoint (e.g. a detector trained with "
         "`tdu pretrain --mix rac:1` on this domain)", flag="--region-encoder", metavar="RUN")
