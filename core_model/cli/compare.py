@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ..scoring.evaluate import format_comparison, paired_comparison
+from ..scoring.compare import format_comparison, paired_comparison
 from ..scoring.predictions import read_predictions
 
 

@@ -1,10 +1,9 @@
 """The paper's evaluation: accuracy at p > 0.5, the Table IV confusion matrix, and a breakdown
-by instruction kind and by what the candidate is; and two models' predictions compared pair by
-pair (the predictions file itself is core_model/scoring/predictions.py)."""
+by instruction kind and by what the candidate is (two models compared pair by pair are in
+compare.py, the predictions file in predictions.py)."""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable
 
 import numpy as np
@@ -12,7 +11,6 @@ import torch
 
 from ..data.pfnpic import ImageRecord
 from ..data.samples import Sample, region_owners
-from .predictions import Prediction
 
 
 @torch.inference_mode()
@@ -91,60 +89,6 @@ def accuracy_by_candidate(samples: Iterable[Sample], probs: np.ndarray,
         groups.setdefault(candidate_group(s, records[s.image_file]), []).append(
             bool(p > 0.5) == bool(s.label))
     return {g: {"n": len(v), "accuracy": float(np.mean(v))} for g, v in groups.items()}
-
-
-def mcnemar_p(only_a: int, only_b: int) -> float:
-    """Exact two-sided McNemar test: the chance of a split of the discordant samples at least
-    this uneven if both models were equally accurate (a binomial with p = 1/2)."""
-    n, k = only_a + only_b, min(only_a, only_b)
-    if n == 0:
-        return 1.0
-    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n)
-
-
-def paired_comparison(a: list[Prediction], b: list[Prediction]) -> dict:
-    """Two models' predictions on the same samples: accuracy of each, the samples only one of
-    them gets right, overall and per instruction kind, and McNemar's p. Pairing cancels the
-    variance of the test set, so it resolves differences that separate test runs cannot."""
-    by_id = {r.id: r for r in b}
-    ids_a = [r.id for r in a]
-    if len(by_id) != len(b) or len(set(ids_a)) != len(a):
-        raise ValueError("a predictions file lists some sample twice")
-    missing, extra = set(ids_a) - by_id.keys(), by_id.keys() - set(ids_a)
-    if missing or extra:
-        first = sorted(missing or extra)[0]
-        raise ValueError(f"the two files do not score the same samples: {len(missing)} only in "
-                         f"the first, {len(extra)} only in the second (e.g. {first}); evaluate "
-                         f"both on the same --data, --split, --size and --data-seed")
-    groups: dict[str, list[int]] = {}
-    for ra in a:
-        rb = by_id[ra.id]
-        if ra.label != rb.label:
-            raise ValueError(f"sample {ra.id} has label {ra.label} in the first file and "
-                             f"{rb.label} in the second: not the same data")
-        right_a, right_b = ra.pred == ra.label, rb.pred == rb.label
-        for g in kind_groups(ra.info):
-            counts = groups.setdefault(g, [0, 0, 0, 0])  # n, A right, B right, only A right
-            counts[0] += 1
-            counts[1] += right_a
-            counts[2] += right_b
-            counts[3] += right_a and not right_b
-    out = {}
-    for g, (n, right_a, right_b, only_a) in groups.items():
-        only_b = only_a - right_a + right_b
-        out[g] = {"n": n, "accuracy_a": right_a / n, "accuracy_b": right_b / n,
-                  "only_a": only_a, "only_b": only_b, "p": mcnemar_p(only_a, only_b)}
-    return out
-
-
-def format_comparison(groups: dict[str, dict]) -> str:
-    lines = [f"  {'instructions':18s} {'n':>6s} {'A':>7s} {'B':>7s} {'only A':>7s} "
-             f"{'only B':>7s}  McNemar p"]
-    for g, m in sorted(groups.items(), key=lambda kv: (kv[0] != "all", kv[0])):
-        lines.append(f"  {g:18s} {m['n']:6d} {100 * m['accuracy_a']:6.2f}% "
-                     f"{100 * m['accuracy_b']:6.2f}% {m['only_a']:7d} {m['only_b']:7d}  "
-                     f"{m['p']:.3g}")
-    return "\n".join(lines)
 
 
 def format_report(metrics: dict, by_kind: dict[str, dict],
