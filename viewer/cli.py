@@ -49,6 +49,11 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--failures", action="store_true", help="show only failures (FP and FN)")
     d.add_argument("--labels", type=Path, help="label store (.sqlite, created if missing): "
                    "label each failure with ER/AE/OOV/IVI/OCE; needs --failures")
+    d.add_argument("--compare", type=Path, metavar="CHECKPOINT_B", help="a second checkpoint "
+                   "(or run folder): compare mode, --checkpoint as A against it, filtered by "
+                   "which of the two gets a sample right (as tdu compare counts them)")
+    d.add_argument("--compare-predictions", type=Path, help="a `tdu eval` predictions file of "
+                   "the --compare checkpoint; default: compute them on start")
     add_dtype_argument(p, help="auto (default): bfloat16 where the CPU has native bf16 (AMX, "
                        "AVX512-BF16), where it scores the paper-size model 2-3x faster, else "
                        "float32 (emulated bf16 is 8-9x slower); probabilities move by about "
@@ -85,7 +90,8 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.data is not None:
         return serve_dataset(args)
-    named = [f"--{n}" for n in ("predictions", "failures", "labels") if getattr(args, n)]
+    named = [f"--{n.replace('_', '-')}" for n in ("predictions", "failures", "labels", "compare",
+                                                  "compare_predictions") if getattr(args, n)]
     if named:
         print(f"tdu-viewer: {' '.join(named)} belong to dataset mode: pass --data DIR",
               file=sys.stderr)
@@ -130,11 +136,21 @@ def serve_dataset(args: argparse.Namespace) -> int:
         print("tdu-viewer: --image/--regions belong to interactive mode; --data opens dataset "
               "mode", file=sys.stderr)
         return 2
-    if args.labels is not None and not args.failures:
-        print("tdu-viewer: --labels labels failures: pass --failures with it", file=sys.stderr)
-        return 2
     if args.size not in ("paper", "all") and not args.size.isdigit():
         print(f"tdu-viewer: --size is paper, all or a count, not {args.size!r}", file=sys.stderr)
+        return 2
+    if args.compare_predictions is not None and args.compare is None:
+        print("tdu-viewer: --compare-predictions are the --compare checkpoint's: pass --compare "
+              "CHECKPOINT_B with it", file=sys.stderr)
+        return 2
+    if args.compare is not None:
+        if args.failures or args.labels:
+            print("tdu-viewer: --compare filters by comparison cell and labels nothing: drop "
+                  "--failures and --labels", file=sys.stderr)
+            return 2
+        return serve_compare(args)
+    if args.labels is not None and not args.failures:
+        print("tdu-viewer: --labels labels failures: pass --failures with it", file=sys.stderr)
         return 2
     try:
         check_port_free(args.host, args.port)
@@ -164,6 +180,52 @@ def serve_dataset(args: argparse.Namespace) -> int:
     return serve(app, args.host, f"{args.split} of {args.data}: {shown} {what}"
                  + (f", labels in {args.labels}" if labels else ""),
                  "see the samples and write labels" if labels else "see the samples")
+
+
+def serve_compare(args: argparse.Namespace) -> int:
+    """Compare mode: both checkpoints' splits and predictions, paired once, a page per tab."""
+    from core_model import Scorer
+    from core_model.data.dataset import DataConfigError
+    from core_model.data.scene import SceneError
+    from core_model.model.backbone import BackboneError
+    from core_model.model.checkpoint import CheckpointError, resolve_checkpoint
+    from core_model.model.paths import default_checkpoint
+    from core_model.runtime.precision import resolve_dtype
+    from core_model.scoring.compare import Comparison
+    from recordings.source import SourceError
+
+    from .app import PortTaken, check_port_free
+    from .browse import BrowseError
+    from .compare_mode import CompareApp
+    from .samples import DataSource
+
+    try:
+        check_port_free(args.host, args.port)
+        dtype = resolve_dtype(args.dtype)
+        sources = []
+        for named, predictions in ((args.checkpoint or default_checkpoint(), args.predictions),
+                                   (args.compare, args.compare_predictions)):
+            checkpoint = resolve_checkpoint(named)
+            scorer = Scorer.from_checkpoint(checkpoint, dtype=dtype, backbone=args.backbone)
+            sources.append(DataSource.open(scorer, checkpoint, args.data, args.split,
+                                           predictions=predictions,
+                                           size=None if args.size == "all" else args.size,
+                                           data_seed=args.data_seed, features=args.features))
+        try:
+            comparison = Comparison.of(sources[0].predictions, sources[1].predictions)
+        except ValueError as exc:
+            raise SourceError(f"A ({sources[0].checkpoint}) and B ({sources[1].checkpoint}) "
+                              f"cannot be compared: {exc}") from exc
+        app = CompareApp((sources[0], sources[1]), comparison, host=args.host, port=args.port,
+                         require_token=not args.no_token)
+    except (CheckpointError, DataConfigError, SceneError, SourceError, BrowseError,
+            BackboneError, PortTaken, OSError) as exc:
+        print(f"tdu-viewer: {exc}", file=sys.stderr)
+        return 2
+    overall = comparison.overall
+    return serve(app, args.host, f"{args.split} of {args.data}: {overall.n} samples of "
+                 f"{sources[0].checkpoint} (A) against {sources[1].checkpoint} (B), McNemar "
+                 f"p={overall.p:.3g}")
 
 
 def serve(app: PageApp, host: str, what: str, power: str = "use the viewer and upload images to it"
