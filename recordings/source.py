@@ -50,7 +50,7 @@ def open_split(scorer: Scorer, data: str | Path, split: str, *, size: int | str 
 def compute_predictions(scorer: Scorer, dataset: MLUFIDataset, checkpoint: str | Path
                         ) -> list[Prediction]:
     """The `tdu eval` records, computed by the same code."""
-    probs = predict(scorer.model, dataset)
+    probs = predict(scorer.model, dataset, temperature=scorer.temperature)
     return predictions_of(dataset.samples, probs, dataset.split, str(checkpoint))
 
 

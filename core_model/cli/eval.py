@@ -11,7 +11,7 @@ import numpy as np
 
 from ..data.dataset import split_for_checkpoint
 from ..model.backbone import BACKBONE_HELP, open_backbone
-from ..model.checkpoint import load_checkpoint, resolve_checkpoint
+from ..model.checkpoint import load_checkpoint, resolve_checkpoint, temperature_of
 from ..model.paths import BUNDLED_DEMO
 from ..scoring.evaluate import (
     accuracy_by_candidate,
@@ -48,7 +48,8 @@ def run(args: argparse.Namespace) -> int:
                                    size=None if args.size == "all" else args.size,
                                    data_seed=args.data_seed, features=args.features,
                                    backbone=backbone)
-    probs = predict(model, dataset)
+    temperature = temperature_of(meta)   # 1 unless `tdu calibrate` fitted one
+    probs = predict(model, dataset, temperature=temperature)
     labels = np.array([s.label for s in dataset.samples])
     metrics = confusion(labels, probs > 0.5)
     by_kind = accuracy_by_kind(dataset.samples, probs)
@@ -57,9 +58,11 @@ def run(args: argparse.Namespace) -> int:
     write_predictions(path, predictions_of(dataset.samples, probs, args.split, str(checkpoint)))
     if args.json:
         print(json.dumps({"metrics": metrics, "by_kind": by_kind, "by_candidate": by_candidate,
-                          "predictions": str(path)}, indent=2))
+                          "temperature": temperature, "predictions": str(path)}, indent=2))
     else:
         print(format_report(metrics, by_kind, by_candidate))
+        if "temperature" in meta:
+            print(f"p calibrated with temperature {temperature:.4g} (tdu calibrate)")
         print(f"predictions: {path}")
     return 0
 

@@ -11,6 +11,7 @@ field, a parameter of the wrong shape, a different vocabulary) raises Checkpoint
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -114,6 +115,31 @@ def read_meta(folder: str | Path) -> dict[str, Any]:
     return meta
 
 
+def temperature_of(meta: dict[str, Any]) -> float:
+    """The temperature `tdu calibrate` stored in a checkpoint's config.json; 1 (the logits as
+    trained) for a checkpoint never calibrated."""
+    t = meta.get("temperature", 1.0)
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0:
+        raise CheckpointError(f"the checkpoint's temperature is {t!r}; it must be a finite "
+                              f"number > 0 (run tdu calibrate --overwrite to fit it again)")
+    return float(t)
+
+
+def write_temperature(folder: str | Path, temperature: float,
+                      calibration: dict[str, Any]) -> Path:
+    """Store a fitted temperature, and how it was fitted, in the checkpoint's config.json; the
+    weights stay as they are. Written whole, then renamed: a reader never sees half a file."""
+    folder = resolve_checkpoint(folder)
+    meta = read_meta(folder)
+    meta["temperature"] = float(temperature)
+    temperature_of(meta)
+    meta["calibration"] = calibration
+    tmp = folder / (CONFIG + ".tmp")
+    tmp.write_text(json.dumps(meta, indent=2))
+    tmp.replace(folder / CONFIG)
+    return folder / CONFIG
+
+
 def load_checkpoint(folder: str | Path, tokenizer: InstructionTokenizer | None = None,
                     backbone: VisionBackbone | None = None
                     ) -> tuple[TargetDependentUniter, InstructionTokenizer, dict[str, Any]]:
@@ -124,6 +150,7 @@ def load_checkpoint(folder: str | Path, tokenizer: InstructionTokenizer | None =
     from safetensors.torch import load_file
     folder = resolve_checkpoint(folder)
     meta = read_meta(folder)
+    temperature_of(meta)
     try:
         config = ModelConfig.from_dict(meta["model"])
     except (TypeError, ValueError) as exc:

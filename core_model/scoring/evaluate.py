@@ -12,17 +12,25 @@ import torch
 
 from ..data.pfnpic import ImageRecord
 from ..data.samples import Sample, region_owners
+from .calibration import probabilities
 from .predictions import Prediction
 
 
+def predict(model, dataset, batch_size: int = 64, temperature: float = 1.0) -> np.ndarray:
+    """p(target) = softmax(logits / temperature)[:, 1] for every sample of a dataset, in its
+    order (the temperature a checkpoint was calibrated with: `temperature_of(meta)`)."""
+    return probabilities(predict_logits(model, dataset, batch_size), temperature)
+
+
 @torch.inference_mode()
-def predict(model, dataset, batch_size: int = 64) -> np.ndarray:
-    """p(target) for every sample of a dataset, in its order."""
+def predict_logits(model, dataset, batch_size: int = 64) -> np.ndarray:
+    """The two-way logits [N, 2] of every sample of a dataset, in its order."""
     was_training = model.training
     model.eval()
-    probs = [model(dataset.collate(idx)).probs for idx in dataset.eval_batches(batch_size)]
+    logits = [model(dataset.collate(idx)).logits.float()
+              for idx in dataset.eval_batches(batch_size)]
     model.train(was_training)
-    return torch.cat(probs).numpy()
+    return torch.cat(logits).numpy()
 
 
 def confusion(labels: np.ndarray, predicted: np.ndarray) -> dict:

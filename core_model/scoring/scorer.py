@@ -12,9 +12,11 @@ import torch
 from ..data.scene import Scene, SceneError, crop_regions
 from ..model.backbone import VisionBackbone, attached_backbone
 from ..model.batching import scene_batch
+from ..model.checkpoint import temperature_of
 from ..model.layout import SequenceLayout
 from ..model.model import TargetDependentUniter
 from ..model.tokenizer import Encoding, InstructionTokenizer
+from .calibration import margins, probabilities
 
 # Activations a forward may hold at once, per chunk of candidates: 300 regions (the most a
 # Scene takes) score in a few hundred MB instead of one batch of several GB.
@@ -34,8 +36,8 @@ class PreparedScene:
 class ScoreResult:
     instruction: str
     encoding: Encoding
-    probs: np.ndarray                 # [N] p(target) of every region as the candidate
-    logits: np.ndarray                # [N, 2]
+    probs: np.ndarray                 # [N] p(target) of every region: softmax(logits / T)
+    logits: np.ndarray                # [N, 2] as the model gives them, before the temperature
     layout: SequenceLayout            # every candidate's sequence: the scene_batch layout
     attention: np.ndarray | None = None  # [N, layers, heads, L, L], with attention=True
     maps: dict[int, np.ndarray] = field(default_factory=dict)  # candidate -> [layers, heads, L, L]
@@ -59,11 +61,13 @@ class ScoreResult:
         return self.layout.labels(self.encoding.pieces)
 
     def ranked(self) -> list[int]:
-        return [int(i) for i in np.argsort(-self.probs, kind="stable")]
+        """Candidates by p, best first, ordered by the logit margin p is monotone in: the same
+        at every temperature, and p's that round to 1 keep the model's order."""
+        return [int(i) for i in np.argsort(-margins(self.logits), kind="stable")]
 
     @property
     def best(self) -> int:
-        return int(np.argmax(self.probs))
+        return self.ranked()[0]
 
 
 class Scorer:
@@ -76,6 +80,7 @@ class Scorer:
         self.dtype = dtype
         self.max_batch = max_batch
         self.meta = meta or {}
+        self.temperature = temperature_of(self.meta)   # 1 unless `tdu calibrate` fitted one
         self.backbone = attached_backbone(model)
 
     @classmethod
@@ -178,7 +183,7 @@ class Scorer:
 
         return ScoreResult(
             instruction=encoding.text, encoding=encoding,
-            probs=logit.softmax(-1)[:, 1].numpy(), logits=logit.numpy(),
+            probs=probabilities(logit.numpy(), self.temperature), logits=logit.numpy(),
             layout=layout,
             attention=torch.cat(full).numpy() if attention is True else None, maps=maps,
             compute_maps=compute_maps if self.config.architecture == "td-uniter" else None)
