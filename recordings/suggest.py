@@ -2,7 +2,8 @@
 
 A pure function of what both the recorder and the viewer's labelling page hold (the prediction,
 the scene's boxes and per-candidate p, the instruction's encoding, the image's ground-truth
-boxes), so the two always suggest the same. The person labelling decides; this only points.
+boxes), so the two always suggest the same. The person labelling decides; this only points,
+and a suggestion carries the regions its reason names so the page can draw them.
 
 Categories are tried in ORDER, the most specific evidence first:
 - IVI: the target (or the scored candidate) is too small or too thin for a region crop to carry
@@ -53,6 +54,7 @@ class Thresholds:
 class Suggestion:
     category: str
     reason: str
+    regions: tuple[int, ...] = ()   # the regions the reason names, so a page can draw them
 
 
 def suggest(prediction: Prediction, boxes, probs, encoding: Encoding, gt_boxes,
@@ -74,10 +76,10 @@ def suggest(prediction: Prediction, boxes, probs, encoding: Encoding, gt_boxes,
     found = {
         "IVI": _small(target, boxes[cand], cand, thresholds),
         "ER": _excessive(target, boxes, cand, gt, thresholds),
-        "OOV": _oov(encoding),
+        "OOV": (_oov(encoding), ()),
         "AE": _ambiguous(boxes, probs, encoding, thresholds),
     }
-    out = [Suggestion(c, found[c]) for c in ORDER if found[c]]
+    out = [Suggestion(c, *found[c]) for c in ORDER if found[c][0]]
     return out or [Suggestion("OCE", "no sign of ER, AE, OOV or IVI: a comprehension error")]
 
 
@@ -85,34 +87,40 @@ def _size(box: np.ndarray) -> tuple[float, float]:
     return float(box[2] - box[0]), float(box[3] - box[1])
 
 
-def _small(target: np.ndarray, cand_box: np.ndarray, cand: int, t: Thresholds) -> str:
-    for name, box in (("the target", target), (f"candidate r{cand}", cand_box)):
+Found = tuple[str, tuple[int, ...]]   # a reason ("" when the rule does not fire), its regions
+
+
+def _small(target: np.ndarray, cand_box: np.ndarray, cand: int, t: Thresholds) -> Found:
+    for name, box, regions in (("the target", target, ()),
+                               (f"candidate r{cand}", cand_box, (cand,))):
         w, h = _size(box)
         if min(w, h) < t.min_side or w * h < t.min_area:
             shape = "thin" if min(w, h) < t.min_side and w * h >= t.min_area else "small"
-            return f"{name} is {w:.0f} x {h:.0f} px: too {shape} for its region to show it"
-    return ""
+            return (f"{name} is {w:.0f} x {h:.0f} px: too {shape} for its region to show it",
+                    regions)
+    return "", ()
 
 
 def _excessive(target: np.ndarray, boxes: np.ndarray, cand: int, gt: np.ndarray,
-               t: Thresholds) -> str:
+               t: Thresholds) -> Found:
     """The target's own region (its best match among the regions) holds other objects, or a
     wrongly chosen candidate holds the target together with other objects."""
     own = int(np.argmax(_iou(boxes, target)))
     region = boxes[own]
     inside = int(sum(_share_inside(g, region) >= t.inside_share for g in gt))
     if inside >= 2:
-        return f"the target's region r{own} spans {inside} objects"
+        return f"the target's region r{own} spans {inside} objects", (own,)
     owner = int(np.argmax(_iou(gt, region))) if len(gt) else -1
     filled = _filled(region, [g for j, g in enumerate(gt) if j != owner])
     if filled >= t.others_share:
-        return f"other objects fill {filled:.0%} of the target's region r{own}"
+        return f"other objects fill {filled:.0%} of the target's region r{own}", (own,)
     if cand != own and _share_inside(target, boxes[cand]) >= t.inside_share:
         others = int(sum(_share_inside(g, boxes[cand]) >= t.inside_share for g in gt)) - 1
         if others >= 1:
             plural = "s" if others > 1 else ""
-            return f"candidate r{cand} spans the target and {others} other object{plural}"
-    return ""
+            return (f"candidate r{cand} spans the target and {others} other object{plural}",
+                    (cand,))
+    return "", ()
 
 
 def _iou(boxes: np.ndarray, box: np.ndarray) -> np.ndarray:
@@ -148,22 +156,24 @@ def _oov(encoding: Encoding) -> str:
     return f"WordPiece splits {shown}{more}"
 
 
-def _ambiguous(boxes: np.ndarray, probs: np.ndarray, encoding: Encoding, t: Thresholds) -> str:
+def _ambiguous(boxes: np.ndarray, probs: np.ndarray, encoding: Encoding, t: Thresholds
+               ) -> Found:
     """Two objects, not a flat scene: the third-best object must fall clearly behind them."""
     top = _best_apart(boxes, probs, [], t)
     rival = _best_apart(boxes, probs, [top], t)
     if rival is None:
-        return ""
+        return "", ()
     third = _best_apart(boxes, probs, [top, rival], t)
     p, q = probs[top], probs[rival]
     behind = -1.0 if third is None else probs[third]
     if q >= t.min_rival and p - q <= t.margin and behind < q - t.margin:
-        return f"r{top} and r{rival} are different objects with p {p:.2f} and {q:.2f}"
+        return (f"r{top} and r{rival} are different objects with p {p:.2f} and {q:.2f}",
+                (top, rival))
     place = [w.text for w in encoding.words if w.text.lower() in LOCATION_WORDS]
     if place and q >= 0.5 > behind:
         return (f"\"{' '.join(place)}\" leaves two objects the model accepts: r{top} "
-                f"(p {p:.2f}) and r{rival} (p {q:.2f})")
-    return ""
+                f"(p {p:.2f}) and r{rival} (p {q:.2f})", (top, rival))
+    return "", ()
 
 
 def _best_apart(boxes: np.ndarray, probs: np.ndarray, taken: list[int], t: Thresholds

@@ -10,10 +10,12 @@ from core_model.data.samples import Sample
 from core_model.scoring.predictions import (
     OUTCOMES,
     P_TOLERANCE,
+    TOP1_IOU,
     Prediction,
     PredictionsError,
     predictions_of,
     read_predictions,
+    top1,
     write_predictions,
 )
 
@@ -105,3 +107,45 @@ def test_a_bad_line_is_named_by_file_and_line(tmp_path, line, message):
     path.write_text(json.dumps(prediction().to_json()) + "\n\n" + line + "\n")
     with pytest.raises(PredictionsError, match=f"p.jsonl {message}"):
         read_predictions(path)
+
+
+# --- the scene's top-1 outcome ------------------------------------------------------------
+
+TARGET = (100.0, 100.0, 200.0, 200.0)
+SCENE = np.array([[100, 100, 200, 200],      # r0: the target's own box
+                  [110, 100, 210, 200],      # r1: shifted, IoU 0.82, still the target
+                  [300, 300, 400, 400],      # r2: another object
+                  [100, 100, 200, 120]])     # r3: overlaps the target, IoU 0.2
+
+
+def test_top1_is_right_when_the_best_box_overlaps_the_target_enough():
+    t = top1([0.1, 0.9, 0.3, 0.2], SCENE, TARGET)
+    assert t.best == (1,) and t.correct and t.iou[0] == pytest.approx(9000 / 11000)
+    assert t.p == pytest.approx(0.9)
+
+
+def test_top1_is_wrong_when_another_object_or_a_poor_overlap_wins():
+    assert not top1([0.8, 0.1, 0.95, 0.2], SCENE, TARGET).correct
+    poor = top1([0.3, 0.1, 0.2, 0.7], SCENE, TARGET)
+    assert poor.best == (3,) and poor.iou[0] == pytest.approx(0.2) and not poor.correct
+    edge = np.array([[100, 100, 200, 150]])                   # IoU exactly TOP1_IOU: right
+    assert top1([0.5], edge, TARGET).iou[0] == TOP1_IOU and top1([0.5], edge, TARGET).correct
+
+
+def test_a_tie_for_the_top_is_right_only_when_every_tied_box_is_the_target():
+    both = top1([0.9, 0.9, 0.3, 0.2], SCENE, TARGET)
+    assert both.best == (0, 1) and both.correct
+    for probs in ([0.9, 0.1, 0.9, 0.2], [0.1, 0.1, 0.9, 0.9], [1.0, 1.0, 1.0, 1.0]):
+        t = top1(probs, SCENE, TARGET)
+        assert len(t.best) >= 2 and not t.correct, probs
+
+
+def test_top1_refuses_what_is_not_a_scene():
+    with pytest.raises(ValueError, match="one \\[4\\] box per p"):
+        top1([0.1, 0.2], SCENE, TARGET)
+    with pytest.raises(ValueError, match="4 numbers"):
+        top1([0.1] * 4, SCENE, (1.0, 2.0))
+    with pytest.raises(ValueError, match="without regions"):
+        top1([], np.zeros((0, 4)), TARGET)
+    with pytest.raises(ValueError, match="finite"):
+        top1([0.1, float("nan"), 0.2, 0.3], SCENE, TARGET)

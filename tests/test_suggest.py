@@ -123,3 +123,18 @@ def test_agreement_counts_rows_by_reference_and_leaves_unknown_causes_out():
                                                            "IVI": 0, "OCE": 1}
     text = a.format()
     assert "2 of 4 failures (50.0 %)" in text and "none" in text.splitlines()[-1]
+
+
+def test_a_suggestion_names_the_regions_its_reason_speaks_of(tokenizer, plain):
+    ambiguous = suggest(prediction(), GT, [0.52, 0.58, 0.1, 0.05], plain, GT)[0]
+    assert ambiguous.regions == (1, 0)
+    thin = np.array([100, 100, 106, 160], np.float32)
+    ivi = suggest(prediction(target=thin), np.concatenate([[thin], GT[1:]]),
+                  [0.2, 0.9, 0.1, 0.1], plain, np.concatenate([[thin], GT[1:]]))[0]
+    assert ivi.category == "IVI" and ivi.regions == ()    # the target is no region
+    regions = np.concatenate([GT, [[90, 90, 370, 160]]])
+    er = suggest(prediction(cand=4), regions, [0.2, 0.1, 0.1, 0.1, 0.8], plain, GT)[0]
+    assert er.regions == (4,)
+    enc = tokenizer.tokenize("grab the white rectangle small box")
+    assert suggest(prediction(), GT, [0.3, 0.9, 0.1, 0.05], enc, GT)[0].regions == ()
+    assert suggest(prediction(), GT, [0.3, 0.9, 0.1, 0.05], plain, GT)[0].regions == ()

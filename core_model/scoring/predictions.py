@@ -1,8 +1,8 @@
 """The predictions file `tdu eval` writes: one `Prediction` per sample, a JSON object a line.
 
 The viewer, `tdu record` and `tdu compare` read it back, so the record, its outcome, which
-outcomes are failures and how far a recomputed p may stray from the file's are defined here
-once. The on-disk keys and their order are the file format: `to_json` keeps them.
+outcomes are failures, how far a recomputed p may stray from the file's and the scene's top-1
+outcome (is its best box the target?) are defined here once. The on-disk keys and their order are the file format: `to_json` keeps them.
 """
 
 from __future__ import annotations
@@ -15,11 +15,13 @@ from typing import Any
 
 import numpy as np
 
+from ..data.boxes import iou_matrix
 from ..data.samples import Sample
 
 OUTCOMES = {(1, 1): "TP", (0, 0): "TN", (0, 1): "FP", (1, 0): "FN"}   # (label, pred)
 FAILURES = ("FP", "FN")   # the paper's error analysis (section V-E) studies these
 P_TOLERANCE = 1e-3        # a scene's p and the file's agree within this (float32, batching)
+TOP1_IOU = 0.5            # the best box finds the target when it overlaps it this much
 
 _NUMBER = (int, float)
 _TYPES: dict[str, type | tuple[type, ...]] = {
@@ -105,6 +107,43 @@ class Prediction:
                       target_box=tuple(map(float, data["target_box"])),
                       iou=float(data["iou"]), p=float(data["p"]))
         return cls(**fields)
+
+
+@dataclass(frozen=True)
+class Top1:
+    """The scene's ranking judged as one answer: which regions share the top p, how much each
+    overlaps the target, and whether the scene's best box is the target."""
+
+    best: tuple[int, ...]           # every region with the top p (a tie holds several)
+    iou: tuple[float, ...]          # of each with the target's box
+    p: float
+
+    @property
+    def correct(self) -> bool:
+        """Right only when every tied region is the target: a model that cannot tell the
+        target from another box has not found it, whatever order the regions come in."""
+        return all(v >= TOP1_IOU for v in self.iou)
+
+
+def top1(probs: Any, boxes: Any, target_box: Any) -> Top1:
+    """The top-1 outcome of one (image, instruction) scene: its regions' p [N], their boxes
+    [N, 4] and the target's box [4], all in the image's pixels."""
+    probs = np.asarray(probs, dtype=np.float64).reshape(-1)
+    boxes = np.asarray(boxes, dtype=np.float64)
+    target = np.asarray(target_box, dtype=np.float64)
+    if boxes.ndim != 2 or boxes.shape[1] != 4 or len(boxes) != len(probs):
+        raise ValueError(f"top-1 needs one [4] box per p: got boxes {boxes.shape} for "
+                         f"{len(probs)} p")
+    if target.shape != (4,):
+        raise ValueError(f"the target box is 4 numbers (xyxy); got shape {target.shape}")
+    if not len(probs):
+        raise ValueError("top-1 of a scene without regions")
+    if not np.all(np.isfinite(probs)):
+        raise ValueError("top-1 needs finite p for every region")
+    best = np.flatnonzero(probs == probs.max())
+    ious = iou_matrix(boxes[best], target[None])[:, 0]
+    return Top1(best=tuple(int(k) for k in best), iou=tuple(float(v) for v in ious),
+                p=float(probs.max()))
 
 
 def predictions_of(samples: Iterable[Sample], probs: np.ndarray, split: str,
