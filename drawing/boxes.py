@@ -1,27 +1,29 @@
-"""Boxes on an image (display pixels): coloured by p(target) for a typed instruction, or a
-dataset sample's target and scored candidate; an attention tint over the attended boxes."""
+"""Boxes on an image (display pixels): coloured by p(target) for an instruction, with a
+dataset sample's target and scored candidate on top; an attention tint over the attended
+boxes."""
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
 
-from .palette import BLUE, GREEN, INFERNO, colours
+from .palette import BLUE, GREEN, INFERNO, SUGGESTED, colours
 from .text import tag
 
-FAINT = (235, 235, 235)   # the regions a sample does not score
 WHITE = (255, 255, 255)
 
 
 def draw_boxes(image: np.ndarray, boxes: np.ndarray, probs: np.ndarray | None, *,
                threshold: float = 0.0, hide_below: bool = False, best: int | None = None,
-               selected: int | None = None) -> np.ndarray:
+               selected: int | None = None, skip: int | None = None) -> np.ndarray:
     """Boxes outlined in viridis(p) with 'r<k> p' tags; below `threshold` they are dimmed (or
-    hidden), the best one is thicker and tagged BEST, the selected one ringed."""
+    hidden), the best one is thicker and tagged BEST, the selected one ringed; `skip` is left
+    for the caller to draw its own way."""
     out = image.copy()
     s = max(image.shape[:2]) / 800
     thick, font = max(1, round(2 * s)), 0.45 * s
     order = range(len(boxes)) if probs is None else np.argsort(probs, kind="stable")
+    order = [int(k) for k in order if k != skip]
     if selected is not None:      # a white ring outside the box; tags are drawn over it
         x1, y1, x2, y2 = (int(round(v)) for v in boxes[selected])
         pad = thick * 2
@@ -48,18 +50,22 @@ def draw_boxes(image: np.ndarray, boxes: np.ndarray, probs: np.ndarray | None, *
     return out
 
 
-def draw_sample(image: np.ndarray, boxes: np.ndarray, candidate: int, target: np.ndarray,
-                label: str, ringed: int | None = None) -> np.ndarray:
-    """Regions as faint outlines, the target box green and thick, the candidate blue on top of
-    it (so a correct candidate shows as blue inside green) tagged `label`, and a white ring
-    round `ringed`, the region whose attention is shown when it is another."""
+def draw_sample(image: np.ndarray, boxes: np.ndarray, probs: np.ndarray, candidate: int,
+                target: np.ndarray, label: str, *, threshold: float = 0.5, best: int | None = None,
+                ringed: int | None = None, named: dict[int, str] | None = None) -> np.ndarray:
+    """The scene's regions coloured by p as draw_boxes does, the regions a suggestion names
+    framed in magenta and tagged (`named`: region -> text), a white ring round `ringed` (the
+    region whose attention is shown when it is another), then the paper's pair on top: the
+    target box green and thick, the candidate blue over it (a correct candidate shows as blue
+    inside green) tagged `label`."""
     s = max(image.shape[:2]) / 800
     thick, font = max(2, round(3 * s)), 0.45 * s
-    faint = image.copy()
-    for k, box in enumerate(np.round(boxes).astype(int)):
-        if k != candidate:
-            cv2.rectangle(faint, tuple(box[:2]), tuple(box[2:]), FAINT, 1)
-    out = cv2.addWeighted(faint, 0.5, image, 0.5, 0)
+    out = draw_boxes(image, boxes, probs, threshold=threshold, best=best, skip=candidate)
+    for k, text in (named or {}).items():
+        x1, y1, x2, y2 = np.round(boxes[k]).astype(int)
+        pad = 2 * thick
+        cv2.rectangle(out, (x1 - pad, y1 - pad), (x2 + pad, y2 + pad), SUGGESTED, thick)
+        tag(out, text, (int(x1 - pad), int(y2 + pad)), SUGGESTED, font, below=True, ink=WHITE)
     if ringed is not None:
         x1, y1, x2, y2 = np.round(boxes[ringed]).astype(int)
         pad = thick

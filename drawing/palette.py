@@ -1,5 +1,6 @@
 """The colours every picture uses: p(target) in viridis, attention in inferno, the target box green
-and the scored candidate blue (the paper's Fig. 5 convention)."""
+and the scored candidate blue (the paper's Fig. 5 convention), magenta for the regions a
+suggested error category names."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import numpy as np
 
 P_COLORMAP, ATTENTION_COLORMAP = "viridis", "inferno"
 GREEN, BLUE = (40, 220, 60), (40, 110, 255)   # target, scored candidate
+SUGGESTED = (235, 50, 190)   # a region a suggested error category names (in no colour map)
 
 
 def colormap_lut(name: str) -> np.ndarray:

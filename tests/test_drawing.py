@@ -3,10 +3,10 @@
 import cv2
 import numpy as np
 
-from drawing.boxes import draw_boxes, tint_regions
+from drawing.boxes import draw_boxes, draw_sample, tint_regions
 from drawing.heatmap import heatmap
 from drawing.legend import LEGEND_WIDTH, attention_legend
-from drawing.palette import colours
+from drawing.palette import BLUE, GREEN, SUGGESTED, colours
 from drawing.text import ascii_text, tag
 
 
@@ -27,6 +27,20 @@ def test_boxes_are_outlined_in_their_probability_colour_and_dimmed_or_hidden_bel
     hidden = draw_boxes(img, boxes, probs, threshold=0.5, hide_below=True, best=0)
     assert not hidden[150, 120].any()
     assert not draw_boxes(img, boxes, None)[150, 150].any()       # inside stays clean
+
+
+def test_a_sample_draws_its_scene_by_p_the_named_regions_and_the_pair_on_top():
+    img = np.zeros((300, 300, 3), np.uint8)
+    boxes = np.array([[20, 20, 80, 80], [120, 120, 180, 180], [200, 20, 260, 80]], np.float32)
+    target = np.array([120, 120, 180, 180], np.float64)       # region 1 is the target ...
+    out = draw_sample(img, boxes, np.array([0.9, 0.8, 0.7]), 1, target, "r1", best=0,
+                      named={2: "AE"})
+    assert np.array_equal(out[50, 20], colours([0.9])[0])          # ... the others by p
+    assert np.array_equal(out[50, 200], colours([0.7])[0])
+    assert np.array_equal(out[150, 120], BLUE)                     # ... the candidate on top
+    assert np.array_equal(out[150, 118], GREEN)                    # ... of the green target
+    assert np.array_equal(out[50, 196], SUGGESTED)                 # region 2 framed outside
+    assert not np.all(out[50, 16] == SUGGESTED)                    # region 0 is not named
 
 
 def test_tint_darkens_unattended_pixels_and_keeps_attended_ones_bright():

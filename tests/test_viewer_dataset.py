@@ -16,8 +16,8 @@ from core_model.cli import main as tdu
 from core_model.data.dataset import MLUFIDataset
 from core_model.model.checkpoint import save_checkpoint
 from core_model.scoring.evaluate import predict
-from core_model.scoring.predictions import Prediction, read_predictions
-from drawing.palette import BLUE, GREEN
+from core_model.scoring.predictions import Prediction, read_predictions, top1
+from drawing.palette import BLUE, GREEN, SUGGESTED, colours
 from recordings.labels import LabelKey, LabelStore, LabelStoreError
 from recordings.source import SourceError
 from recordings.suggest import suggest
@@ -241,7 +241,7 @@ def test_every_sample_shows_the_files_p_and_outcome_and_the_page_scores_the_same
     assert seen == list(want)
 
 
-def test_the_target_is_green_the_candidate_blue_and_other_regions_faint(server, source):
+def test_the_target_is_green_the_candidate_blue_and_other_regions_coloured_by_p(server, source):
     page = make_page(server, source)
     page.set_cell("FP")                 # a negative candidate: its box is away from the target
     pred = page.view.prediction
@@ -272,9 +272,14 @@ def test_the_target_is_green_the_candidate_blue_and_other_regions_faint(server, 
     assert away.sum() > 100
     pixels = canvas[ys[away], xs[away]].astype(int)
     assert not np.any(np.all(pixels == GREEN, axis=1) | np.all(pixels == BLUE, axis=1))
-    plain = ld.picture[ys[away], xs[away]].astype(int)
-    assert (np.abs(pixels - plain).sum(axis=1) > 0).mean() > 0.5      # drawn, but faintly
-    assert np.abs(pixels - plain).max() < 0.55 * 255
+    # ... but in their p's colour (dimmed below the threshold), as interactive mode draws them
+    probs = page.view.session.result.probs
+    top = max((k for k in range(len(ld.boxes)) if k != pred.cand_idx), key=lambda k: probs[k])
+    if probs[top] >= 0.5:
+        assert on_outline(ld.boxes[top], colours([probs[top]])[0]) > 0.5
+    drawn = [float(np.any(canvas[outline(b)] != ld.picture[outline(b)], axis=1).mean())
+             for k, b in enumerate(ld.boxes) if k != pred.cand_idx]
+    assert np.median(drawn) > 0.5
 
 
 def test_filter_sort_and_go_to_through_the_pages_controls(server, source):
@@ -320,6 +325,87 @@ def test_a_click_on_another_box_moves_the_attention_panel_not_the_blue_box(serve
     assert "(ringed)" in page.status.content
     page.step(1)
     assert page.view.session.selected == page.view.candidate
+
+
+ROW = re.compile(r"^(?P<rank>\d+)\. region (?P<k>\d+) · p=(?P<p>[\d.]+)(?: · (?P<mark>.+))?$")
+
+
+def ranked_rows(page) -> list[dict]:
+    out = []
+    for row in page.table.rows:
+        m = ROW.match(row.label)
+        assert m, row.label
+        out.append({"rank": int(m["rank"]), "k": int(m["k"]), "p": float(m["p"]),
+                    "mark": m["mark"], "colour": row.color})
+    return out
+
+
+def click(row) -> None:
+    """What viser does when the button is pressed in the browser: run its click callbacks."""
+    for callback in row._impl.update_cb:
+        callback(None)
+
+
+def test_the_ranked_table_lists_every_candidate_by_p_and_a_row_selects_its_box(server,
+                                                                               source):
+    page = make_page(server, source)
+    page.set_cell("FP")
+    s, cand = page.view.session, page.view.candidate
+    shown_rows = ranked_rows(page)
+    probs = s.result.probs
+    assert sorted(r["k"] for r in shown_rows) == list(range(len(s.loaded.scene)))
+    assert [r["rank"] for r in shown_rows] == list(range(1, len(shown_rows) + 1))
+    assert [r["p"] for r in shown_rows] == sorted((r["p"] for r in shown_rows), reverse=True)
+    assert all(r["p"] == pytest.approx(float(probs[r["k"]]), abs=6e-5) for r in shown_rows)
+    assert [r["k"] for r in shown_rows if r["colour"] == "pink"] == [cand]
+    i, other = next((i, r["k"]) for i, r in enumerate(shown_rows) if r["k"] != cand)
+    click(page.table.rows[i])
+    assert s.selected == other and page.view.candidate == cand     # as a click on its box
+    assert f"Candidate <b>region {other}</b> (p=" in page.attention.caption.content
+    assert f"attention of <b>region {other}</b> (ringed)" in page.status.content
+    assert [r["k"] for r in ranked_rows(page) if r["colour"] == "pink"] == [other]
+    page.step(1)
+    assert s.selected == page.view.candidate
+
+
+def test_the_status_says_the_scenes_top1_outcome_beside_the_pairs(server, source):
+    page = make_page(server, source)
+    seen = set()
+    while True:
+        v = page.view
+        want = top1(v.session.result.probs, v.session.loaded.scene.boxes,
+                    v.prediction.target_box)
+        word = "right" if want.correct else "wrong"
+        assert (f'<b class="tdu-outcome">{v.prediction.outcome}</b>; top-1: '
+                f'<b class="tdu-top1">{word}</b> (') in page.status.content
+        assert f"r{want.best[0]}" in page.status.content.split("top-1:")[1]
+        seen.add(word)
+        if not page.browser.step(1):
+            break
+        page.show()
+    assert seen == {"right", "wrong"}     # the toy split has both
+
+
+def test_a_failures_suggested_regions_are_listed_drawn_and_marked_in_the_ranking(
+        server, second_server, source):
+    page = make_page(server, source, failures=True)
+    while not any(sug.regions for sug in page.view.suggestions):
+        assert page.browser.step(1), "no failure of the toy split names a region"
+        page.show()
+    sug = next(sug for sug in page.view.suggestions if sug.regions)
+    for k in sug.regions:
+        assert any(r["k"] == k and sug.category in r["mark"] for r in ranked_rows(page))
+        assert f"r{k} (rank " in page.named.content
+    assert sug.category in page.named.content
+    ld = page.view.session.loaded
+    x1, y1, x2, y2 = np.round(ld.boxes[sug.regions[-1]]).astype(int)
+    canvas = page.view.canvas()
+    frame = canvas[max(y1 - 12, 0):y2 + 12, max(x1 - 12, 0):x2 + 12]
+    assert np.all(frame == SUGGESTED, axis=-1).sum() > 20
+    unmarked = make_page(second_server, source)
+    unmarked.set_cell("TP")
+    assert "no failure" in unmarked.named.content
+    assert all(r["mark"] is None for r in ranked_rows(unmarked))
 
 
 # --- labelling ------------------------------------------------------------------------------

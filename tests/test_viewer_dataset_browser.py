@@ -1,6 +1,8 @@
-"""`tdu-viewer --data ... --failures --labels ...` in headless Chromium: keys and buttons step
-and label, and the label the page says it saved is the row in SQLite."""
+"""`tdu-viewer --data ...` in headless Chromium: a click on a ranked row selects its box, and
+with `--failures --labels ...` keys and buttons step and label, and the label the page says it
+saved is the row in SQLite."""
 
+import re
 import shutil
 import signal
 import socket
@@ -8,6 +10,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 
 import pytest
 
@@ -28,26 +31,36 @@ def rows(path) -> list[tuple]:
                             "ORDER BY id").fetchall()
 
 
-@pytest.fixture()
-def served(run, tmp_path):  # noqa: F811
-    """The labelling page as a user starts it, and the failures in the order it shows them."""
-    data, ckpt, preds = run
-    labels = tmp_path / "labels.sqlite"
+@contextmanager
+def serving(files, *extra: str):
+    """Dataset mode as a user starts it on `run`'s files; yields the printed URL, with its
+    token."""
+    data, ckpt, preds = files
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     proc = subprocess.Popen([sys.executable, "-m", "viewer.cli", "--data", str(data), "--split",
                              "test", "--checkpoint", str(ckpt), "--predictions", str(preds),
-                             "--failures", "--labels", str(labels), "--port", str(port)],
+                             *extra, "--port", str(port)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    line = proc.stdout.readline()
-    while line and "tdu-viewer: serving" not in line:
+    try:
         line = proc.stdout.readline()
-    assert f"http://127.0.0.1:{port}/" in line, proc.stderr.read()
-    failures = [r for r in read_predictions(preds) if r.outcome in ("FP", "FN")]
-    yield line.split(" at ")[-1].strip(), labels, failures   # the printed URL, with its token
-    proc.send_signal(signal.SIGINT)
-    proc.communicate(timeout=60)
+        while line and "tdu-viewer: serving" not in line:
+            line = proc.stdout.readline()
+        assert f"http://127.0.0.1:{port}/" in line, proc.stderr.read()
+        yield line.split(" at ")[-1].strip()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
+
+
+@pytest.fixture()
+def served(run, tmp_path):  # noqa: F811
+    """The labelling page, and the failures in the order it shows them."""
+    labels = tmp_path / "labels.sqlite"
+    failures = [r for r in read_predictions(run[2]) if r.outcome in ("FP", "FN")]
+    with serving(run, "--failures", "--labels", str(labels)) as url:
+        yield url, labels, failures
 
 
 def test_label_failures_with_keys_and_buttons(served):
@@ -94,4 +107,30 @@ def test_label_failures_with_keys_and_buttons(served):
         page.keyboard.press("Enter")          # focus on the Save button: still one save
         assert wait_for(lambda: "Already saved" in page.content())
         assert len(rows(labels)) == 2
+        browser.close()
+
+
+def test_a_click_on_a_ranked_row_selects_that_box(run):  # noqa: F811
+    if shutil.which(CHROMIUM) is None:
+        pytest.fail(f"browser tests need Debian's chromium at {CHROMIUM}")
+    from playwright.sync_api import sync_playwright
+    first = read_predictions(run[2])[0]
+    with serving(run) as url, sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        page = browser.new_page(viewport={"width": 1500, "height": 950})
+        page.goto(url)
+        rows = page.get_by_role("button", name=re.compile(r"^\d+\. region \d+ · p="))
+        rows.first.wait_for(timeout=60_000)
+        assert wait_for(lambda: f"<b>{first.id}</b> in " in page.content())
+        assert "top-1: <b class=\"tdu-top1\">" in page.content()
+        labels = rows.all_inner_texts()
+        regions = [int(re.match(r"\d+\. region (\d+)", t)[1]) for t in labels]
+        assert sorted(regions) == list(range(len(regions)))
+        other = next(k for k in regions if k != first.cand_idx)
+        assert f"Candidate <b>region {first.cand_idx}</b>" in page.content()
+        page.get_by_role("button", name=re.compile(rf"^\d+\. region {other} · p=")).click()
+        assert wait_for(lambda: f"Candidate <b>region {other}</b>" in page.content()), \
+            "the attention panel did not follow the row"
+        assert f"attention of <b>region {other}</b> (ringed)" in page.content()
+        assert f"candidate <b>r{first.cand_idx}</b> (blue)" in page.content()
         browser.close()

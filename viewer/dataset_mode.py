@@ -6,7 +6,9 @@ Labeller (pending choice per sample). Every event takes the page's lock; scoring
 app's scoring lock, so one forward pass runs at a time.
 
 Keys (viser commands with hotkeys; they also appear in the command palette, Ctrl/Cmd+K): N next,
-P previous, and when labelling 1-5 the categories in Table III's order and Enter to save. viser
+P previous, and when labelling 1-5 the categories in Table III's order and Enter to save.
+The "Scene ranking" folder lists every region of the scene by p; a click on a row selects that
+region as a click on its box does (the attention panel follows it, the blue box stays). viser
 ignores hotkeys while a text field has focus (typing a note never steps), so after typing a
 note press Tab (to the Save button) or click outside the field before using them.
 """
@@ -21,6 +23,7 @@ import numpy as np
 import viser
 
 from core_model.scoring.evaluate import confusion
+from core_model.scoring.predictions import Top1
 from recordings.labels import LabelStore, LabelStoreError
 from recordings.suggest import CATEGORIES, DESCRIPTIONS
 
@@ -29,7 +32,7 @@ from .browse import CELLS, FAILURE_CELLS, SORTS, BrowseError, Browser, in_cell
 from .labelling import Labeller
 from .samples import DataSource, SampleView
 from .state import Session
-from .views import error_html, esc, page_frame, pieces_html, text_html
+from .views import CandidateTable, error_html, esc, page_frame, pieces_html, text_html
 
 STEP, PREVIOUS, NEXT = "Step", "Previous (P)", "Next (N)"
 
@@ -37,6 +40,17 @@ STEP, PREVIOUS, NEXT = "Step", "Previous (P)", "Next (N)"
 def command(gui: viser.GuiApi, label: str, hotkey: str, fn: Callable[[], object]) -> None:
     """A command-palette entry with a hotkey (viser's only keyboard events)."""
     gui.add_command(label, hotkey=hotkey).on_trigger(lambda _: fn())
+
+
+def top1_html(t: Top1) -> str:
+    """The scene's top-1 outcome: is its best box the target (IoU >= 0.5 with its box)?"""
+    word = "right" if t.correct else "wrong"
+    if len(t.best) == 1:
+        how = f"best r{t.best[0]}, IoU {t.iou[0]:.2f} with the target"
+    else:
+        how = (" and ".join(f"r{k}" for k in t.best) + " tie at the top, IoU "
+               + " and ".join(f"{v:.2f}" for v in t.iou) + " with the target")
+    return f'top-1: <b class="tdu-top1">{word}</b> ({how}; p={t.p:.4f})'
 
 
 def cell_label(browser: Browser, cell: str) -> str:
@@ -85,6 +99,9 @@ class DatasetPage:
                                  if in_cell(r, "failures")]
             with gui.add_folder("Label"):
                 self._label_controls(gui)
+        self.table = CandidateTable(gui, self.pick, title="Scene ranking")
+        with self.table.folder:
+            self.named = gui.add_html("")
         self.show()
         if camera is not None:
             self._fit_camera()
@@ -174,6 +191,12 @@ class DatasetPage:
                              f" at {esc(saved.time[11:19])} UTC.")
             return True
 
+    def pick(self, region: int) -> None:
+        """A ranked row's click: select that region, exactly as a click on its box does."""
+        with self.lock:
+            self.view.session.pick(region)
+            self._draw()
+
     def _clicked(self, x: float, y: float) -> None:
         with self.lock:
             if self.view.session.pick_at(x, y) is not None:
@@ -209,7 +232,7 @@ class DatasetPage:
         self.instruction.content = text_html(f"&ldquo;{esc(pred.instruction)}&rdquo;") + \
             pieces_html(result.encoding)
         if self.labeller is not None:
-            self.labeller.open(pred, self.view.suggestions()[0])
+            self.labeller.open(pred, self.view.suggestions[0])
             self._show_label()
         self._draw()
 
@@ -217,18 +240,37 @@ class DatasetPage:
         v, s = self.view, self.view.session
         self.image.show(v.canvas())
         self.attention.show(s.result, s.selected)
+        self.table.show(s.result, len(s.loaded.scene), s.selected, marks=v.named)
+        self.named.content = self._named_html()
         b, pred = self.browser, v.prediction
         truth = "the target" if pred.label else "not the target"
         line = (f"<b>{b.pos + 1} of {len(b.order)}</b> ({esc(b.cell)}, {esc(b.sort)})<br>"
                 f"<b>{esc(pred.id)}</b> in {esc(pred.image_file)}: candidate "
                 f"<b>r{v.candidate}</b> (blue) is {truth} (green); p=<b>{pred.p:.4f}</b> "
-                f"&rarr; <b class=\"tdu-outcome\">{esc(pred.outcome)}</b>")
+                f"&rarr; <b class=\"tdu-outcome\">{esc(pred.outcome)}</b>; {top1_html(v.top1)}")
         if v.mismatch:
             line += (f'<br><span style="color:#b00">this page scores p={v.p:.4f}: were the '
                      f'predictions made by another checkpoint?</span>')
         if s.selected != v.candidate:
             line += f"<br>attention of <b>region {s.selected}</b> (ringed); step to reset"
         self.status.content = text_html(line)
+
+    def _named_html(self) -> str:
+        """The suggestions for a failure and the regions each names, with rank and p."""
+        v = self.view
+        if not v.suggestions:
+            return text_html(f"<i>No suggestions: a {esc(v.prediction.outcome)} is no "
+                             f"failure.</i>")
+        result = v.session.result
+        rank = {k: i + 1 for i, k in enumerate(result.ranked())}
+        lines = []
+        for sug in v.suggestions:
+            named = ", ".join(f"r{k} (rank {rank[k]}, p={result.probs[k]:.4f})"
+                              for k in sug.regions)
+            lines.append(f"<b>{esc(sug.category)}</b>: {esc(sug.reason)}"
+                         + (f'<br>&nbsp;names <span class="tdu-named">{named}</span> (magenta)'
+                            if named else ""))
+        return text_html("Suggested: " + "<br>".join(lines))
 
     def _summary_html(self) -> str:
         preds = self.source.predictions

@@ -15,10 +15,10 @@ import numpy as np
 
 from core_model.data.dataset import MLUFIDataset
 from core_model.data.scene import Scene, load_image
-from core_model.scoring.predictions import Prediction
+from core_model.scoring.predictions import Prediction, Top1, top1
 from core_model.scoring.scorer import Scorer
 from drawing.boxes import draw_sample, tint_regions
-from drawing.legend import attention_legend, compose
+from drawing.legend import attention_legend, compose, legend
 from recordings.labels import LabelKey
 from recordings.source import compute_predictions, load_predictions, open_split
 from recordings.suggest import Suggestion, suggest
@@ -70,13 +70,17 @@ class DataSource:
 
 class SampleView:
     """One tab's shown sample: its scene scored with the sample's instruction (one batch,
-    attention on) and the candidate the attention panel follows (the scored one unless the
-    user clicks another box). A Session does the scoring, so this is the interactive mode's
-    state with a sample's instruction instead of a typed one."""
+    attention on), the candidate the attention panel follows (the scored one unless the user
+    clicks another box or ranked row), the scene's top-1 outcome and, for a failure, the
+    suggested categories. A Session does the scoring, so this is the interactive mode's state
+    with a sample's instruction instead of a typed one; what is read off the scores is computed
+    once per sample, never with another forward pass."""
 
     def __init__(self, source: DataSource, session: Session):
         self.source, self.session = source, session
         self.prediction: Prediction | None = None
+        self.top1: Top1 | None = None
+        self.suggestions: list[Suggestion] = []
 
     def show(self, prediction: Prediction) -> None:
         s = self.session
@@ -86,6 +90,11 @@ class SampleView:
             s.rescore(prediction.instruction)   # a pair's two samples share one scoring
         s.pick(prediction.cand_idx)
         self.prediction = prediction
+        boxes, probs = s.loaded.scene.boxes, s.result.probs
+        self.top1 = top1(probs, boxes, prediction.target_box)
+        self.suggestions = (suggest(prediction, boxes, probs, s.result.encoding,
+                                    self.source.gt_boxes(prediction))
+                            if prediction.is_failure else [])
 
     @property
     def candidate(self) -> int:
@@ -101,22 +110,31 @@ class SampleView:
         """The page warns when its p is not the predictions file's."""
         return not self.prediction.agrees(self.p)
 
-    def suggestions(self) -> list[Suggestion]:
-        """recordings.suggest on the scored scene: what `tdu record` suggests for it too."""
-        scene, result = self.session.loaded.scene, self.session.result
-        return suggest(self.prediction, scene.boxes, result.probs, result.encoding,
-                       self.source.gt_boxes(self.prediction))
+    @property
+    def named(self) -> dict[int, str]:
+        """The regions the suggestions name -> their categories ("ER/AE" when several do);
+        the suggestions are recordings.suggest's, what `tdu record` suggests too."""
+        out: dict[int, list[str]] = {}
+        for sug in self.suggestions:
+            for k in sug.regions:
+                out.setdefault(k, []).append(sug.category)
+        return {k: "/".join(cats) for k, cats in out.items()}
 
     def canvas(self) -> np.ndarray:
-        """The picture: target green, scored candidate blue, other regions faint, the picked
-        word's attention as a tint, and the attention legend (blank without a word)."""
+        """The picture: every region coloured by p (as in interactive mode, the best tagged
+        BEST), the regions a suggestion names in magenta, then target green and scored
+        candidate blue on top; the picked word's attention as a tint, and the legends."""
         s, ld = self.session, self.session.loaded
         picture, weights = ld.picture, None
         if s.options.word is not None:
             weights = attention_views(s.result, s.selected, s.options).word_regions
             picture = tint_regions(picture, ld.boxes, weights)
         target = np.asarray(self.prediction.target_box, np.float64) * ld.display.scale
-        tag = f"r{self.candidate} p={self.prediction.p:.3f} {self.prediction.outcome}"
-        drawn = draw_sample(picture, ld.boxes, self.candidate, target, tag,
-                            ringed=None if s.selected == self.candidate else s.selected)
-        return compose(drawn, attention_legend(ld.display.height, shown=weights is not None))
+        best = "BEST " if self.candidate in self.top1.best else ""
+        tag = f"{best}r{self.candidate} p={self.prediction.p:.3f} {self.prediction.outcome}"
+        drawn = draw_sample(picture, ld.boxes, s.result.probs, self.candidate, target, tag,
+                            threshold=s.options.threshold, best=self.top1.best[0],
+                            ringed=None if s.selected == self.candidate else s.selected,
+                            named=self.named)
+        return compose(drawn, legend(ld.display.height, "p(target)", marker=s.options.threshold),
+                       attention_legend(ld.display.height, shown=weights is not None))

@@ -8,7 +8,7 @@ predictions) reuses them with its own controls around them.
 from __future__ import annotations
 
 import html
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
 import numpy as np
 import viser
@@ -90,17 +90,26 @@ class CandidateTable:
         self.rows: list[viser.GuiButtonHandle] = []
         self.order: list[int] = []
 
-    def show(self, result: ScoreResult | None, num_regions: int, selected: int | None) -> None:
+    def show(self, result: ScoreResult | None, num_regions: int, selected: int | None,
+             marks: Mapping[int, str] | None = None) -> None:
+        """Rank the rows; `marks` adds a note to some regions' rows (" · AE"). Only what
+        changed is sent, so redrawing after a click stays cheap."""
         if len(self.rows) != num_regions:
             for row in self.rows:
                 row.remove()
             with self.folder:
                 self.rows = [self._row(i) for i in range(num_regions)]
         self.order = result.ranked() if result is not None else list(range(num_regions))
+        marks = marks or {}
         for rank, (row, k) in enumerate(zip(self.rows, self.order, strict=True)):
             p = "-" if result is None else f"{result.probs[k]:.4f}"
-            row.label = f"{rank + 1}. region {k} · p={p}"
-            row.color = "pink" if k == selected else "gray"
+            mark = f" · {marks[k]}" if k in marks else ""
+            label = f"{rank + 1}. region {k} · p={p}{mark}"
+            colour = "pink" if k == selected else "gray"
+            if row.label != label:
+                row.label = label
+            if row.color != colour:
+                row.color = colour
 
     def _row(self, i: int) -> viser.GuiButtonHandle:
         button = self.gui.add_button(f"row {i}")
