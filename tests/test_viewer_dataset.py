@@ -15,13 +15,14 @@ from core_model import InstructionTokenizer, Scorer, TargetDependentUniter
 from core_model.cli import main as tdu
 from core_model.data.dataset import MLUFIDataset
 from core_model.model.checkpoint import save_checkpoint
+from core_model.scoring.calibration import ECE_BINS, confidence_bins, reliability
 from core_model.scoring.evaluate import predict
 from core_model.scoring.predictions import Prediction, read_predictions, top1
 from drawing.palette import BLUE, GREEN, SUGGESTED, colours
 from recordings.labels import LabelKey, LabelStore, LabelStoreError
 from recordings.source import SourceError
 from recordings.suggest import suggest
-from viewer.browse import FAILURE_CELLS, SORTS, BrowseError, Browser
+from viewer.browse import ANY, FAILURE_CELLS, SORTS, BrowseError, Browser, bin_labels
 from viewer.cli import main as viewer_main
 from viewer.dataset_mode import DatasetApp, DatasetPage
 from viewer.labelling import Labeller
@@ -188,6 +189,83 @@ def test_failures_mode_offers_only_failure_cells_and_refuses_empty_ones():
     assert b.cell == "failures"
     with pytest.raises(BrowseError, match="no predictions in failures"):
         Browser(records(("TP", 0.9), ("TN", 0.1)), FAILURE_CELLS)
+
+
+KINDED = [prediction("TP", id="k0", p=0.97, info={"kinds": ["relation"]}),
+          prediction("FP", id="k1", p=0.96, info={"kinds": ["location", "attribute"]}),
+          prediction("FN", id="k2", p=0.04, info={"kinds": ["relation"], "needs_context": True}),
+          prediction("TN", id="k3", p=0.35, info={"kinds": ["attribute"]}),
+          prediction("FP", id="k4", p=0.62, info={"kinds": ["relation"]}),
+          prediction("TP", id="k5", p=0.99, info={})]
+
+
+def test_cell_bin_and_kind_filters_combine_and_keep_the_shown_sample():
+    b = Browser(KINDED)
+    assert b.kinds == ("attribute only", "location", "needs context", "relation")
+    top = int(confidence_bins(np.array([0.97]))[0])      # 0.93-1.00: k0, k1, k2, k5
+    b.step(1)                                            # k1
+    b.set_bin(top)
+    assert ids(b) == ["k0", "k1", "k2", "k5"] and b.current.id == "k1"
+    b.set_kind("relation")                               # k1 is of location: back to the first
+    assert ids(b) == ["k0", "k2"] and b.current.id == "k0"
+    b.set_cell("failures")
+    assert ids(b) == ["k2"] and b.filters == "failures, confidence 0.93-1.00, kind relation"
+    b.set_bin(None)
+    assert ids(b) == ["k2", "k4"] and b.current.id == "k2"
+    b.set_sort("|p - 0.5| ascending (least sure first)")
+    assert ids(b) == ["k4", "k2"] and b.current.id == "k2"
+    b.set_kind(ANY)
+    assert ids(b) == ["k4", "k1", "k2"]
+
+
+def test_an_empty_combination_is_refused_naming_its_filters_and_the_view_stays():
+    b = Browser(KINDED)
+    b.set_cell("TN")
+    with pytest.raises(BrowseError, match="no samples are TN, confidence 0.93-1.00: set another"):
+        b.set_bin(ECE_BINS - 1)
+    with pytest.raises(BrowseError, match="no samples are TN, kind relation"):
+        b.set_kind("relation")
+    assert (b.cell, b.bin, b.kind, ids(b)) == ("TN", None, ANY, ["k3"])
+    b.set_cell("all")
+    b.set_kind("relation")
+    with pytest.raises(BrowseError, match="no samples are TN, kind relation"):
+        b.set_cell("TN")
+    assert b.cell == "all" and ids(b) == ["k0", "k2", "k4"]
+    with pytest.raises(BrowseError, match="k1 is a FP of confidence 0.93-1.00 and location, "
+                                          "which the filters 'all, kind relation' hide"):
+        b.go_to("k1")
+    with pytest.raises(BrowseError, match="unknown instruction kind 'colour'"):
+        b.set_kind("colour")
+    with pytest.raises(BrowseError, match="a confidence bin is 0 to 14"):
+        b.set_bin(15)
+    with pytest.raises(BrowseError, match="kinds here: none"):
+        Browser(PREDS).set_kind("relation")
+
+
+def test_each_bins_samples_are_those_reliability_counts_in_it_at_its_edges():
+    edges = np.linspace(0, 1, ECE_BINS + 1)
+    p = np.concatenate([edges, 1 - edges, np.nextafter(edges, 2), np.nextafter(edges, -1),
+                        [0.5, 0.97, 0.33]]).clip(0, 1)
+    labels = (np.arange(len(p)) % 3 == 0).astype(int)
+    outcome = {(1, True): "TP", (1, False): "FN", (0, True): "FP", (0, False): "TN"}
+    preds = [prediction(outcome[y, q > 0.5], id=f"e{i}", p=float(q))
+             for i, (q, y) in enumerate(zip(p, labels, strict=True))]
+    rel = reliability(p, labels)
+    b = Browser(preds)
+    for k in range(ECE_BINS):
+        if rel.counts[k]:
+            b.set_bin(k)
+            assert len(b.order) == rel.counts[k]
+            assert np.mean([b.predictions[i].outcome in ("TP", "TN") for i in b.order]) == \
+                pytest.approx(rel.accuracy[k])
+        else:
+            with pytest.raises(BrowseError, match="no samples"):
+                b.set_bin(k)
+    assert sum(rel.counts) == len(preds)
+    labels_of = bin_labels(rel)
+    assert list(labels_of)[0] == ANY and labels_of[ANY] is None
+    assert sorted(v for v in labels_of.values() if v is not None) == \
+        list(np.flatnonzero(rel.counts))
 
 
 # --- the split and its predictions ----------------------------------------------------------

@@ -98,6 +98,19 @@ class Reliability:
     ece: float               # sum over bins of count / N * |accuracy - confidence|
 
 
+def confidence_bins(probs: np.ndarray, bins: int = ECE_BINS) -> np.ndarray:
+    """The bin index per p of its decision's confidence max(p, 1 - p): bin k holds (k / bins,
+    (k + 1) / bins]. One rule for `reliability` and for the viewer's bin filter, so a filtered
+    bin lists exactly the samples the diagram counts in it."""
+    p = np.asarray(probs, dtype=np.float64)
+    if not np.isfinite(p).all() or (p < 0).any() or (p > 1).any():
+        raise ValueError("probabilities lie in [0, 1]")
+    if isinstance(bins, bool) or not isinstance(bins, int) or bins < 1:
+        raise ValueError(f"bins is a count >= 1, not {bins!r}")
+    confidence = np.where(p > 0.5, p, 1 - p)
+    return np.clip(np.ceil(confidence * bins).astype(int) - 1, 0, bins - 1)
+
+
 def reliability(probs: np.ndarray, labels: np.ndarray, bins: int = ECE_BINS) -> Reliability:
     """Expected calibration error over `bins` equal-width bins of confidence (Guo et al.): the
     decision is p > 0.5, its confidence max(p, 1 - p), so only the bins above 0.5 fill."""
@@ -105,14 +118,10 @@ def reliability(probs: np.ndarray, labels: np.ndarray, bins: int = ECE_BINS) -> 
     if p.ndim != 1 or y.shape != p.shape or len(p) == 0:
         raise ValueError(f"expected probabilities [N] and labels [N], N > 0; got "
                          f"{list(p.shape)} and {list(y.shape)}")
-    if not np.isfinite(p).all() or (p < 0).any() or (p > 1).any():
-        raise ValueError("probabilities lie in [0, 1]")
-    if not isinstance(bins, int) or bins < 1:
-        raise ValueError(f"bins is a count >= 1, not {bins!r}")
+    index = confidence_bins(p, bins)
     predicted = p > 0.5
     confidence = np.where(predicted, p, 1 - p)
     correct = predicted == y.astype(bool)
-    index = np.clip(np.ceil(confidence * bins).astype(int) - 1, 0, bins - 1)
     counts = np.bincount(index, minlength=bins)
     with np.errstate(invalid="ignore"):
         accuracy = np.bincount(index, weights=correct, minlength=bins) / counts
