@@ -381,6 +381,31 @@ def test_filter_sort_and_go_to_through_the_pages_controls(server, source):
     assert "&lt;img" in page.nav.content and "<img" not in page.nav.content
 
 
+def test_choosing_a_bin_lists_exactly_that_bins_samples(server, source):
+    page = make_page(server, source)
+    p = np.array([r.p for r in source.predictions])
+    rel = reliability(p, np.array([r.label for r in source.predictions]))
+    assert page.diagram.image.shape[2] == 3 and list(page.bins_of)[0] == ANY
+    label, k = max(((lab, k) for lab, k in page.bins_of.items() if k is not None),
+                   key=lambda item: rel.counts[item[1]])
+    assert label.endswith(f": {rel.counts[k]} samples, accuracy {rel.accuracy[k]:.2f}")
+    page.bin.value = label                      # as if picked in the dropdown
+    chosen = {source.predictions[i].id for i in page.browser.order}
+    bins = confidence_bins(p)
+    assert chosen == {r.id for r, j in zip(source.predictions, bins, strict=True) if j == k}
+    assert shown(page)["id"] in chosen and "confidence" in page.status.content
+    page.step(len(source.predictions))
+    assert shown(page)["id"] in chosen
+    page.bin.value = ANY
+    assert len(page.browser.order) == len(source.predictions)
+    page.cell.value = next(label for label, cell in page.labels_of.items() if cell == "FN")
+    no_fn = next(lab for lab, k in page.bins_of.items() if k is not None and not any(
+        r.outcome == "FN" and j == k for r, j in zip(source.predictions, bins, strict=True)))
+    page.bin.value = no_fn                      # refused: the list and the dropdown stay
+    assert "no samples are FN, confidence" in page.nav.content
+    assert page.bin.value == ANY and shown(page)["outcome"] == "FN"
+
+
 def test_predictions_from_another_model_are_flagged(server, run, source, tmp_path):
     data, ckpt, preds = run
     lines = [r.to_json() for r in read_predictions(preds)]

@@ -7,7 +7,11 @@ app's scoring lock, so one forward pass runs at a time.
 
 Keys (viser commands with hotkeys; they also appear in the command palette, Ctrl/Cmd+K): N next,
 P previous, and when labelling 1-5 the categories in Table III's order and Enter to save.
-The "Scene ranking" folder lists every region of the scene by p; a click on a row selects that
+The "Calibration" folder shows the split's reliability diagram (the p of its predictions as the
+file carries them) and a dropdown of its filled bins: a viser GUI image has no click event, so
+picking a bin there is how "a click on a bin" filters the samples; it combines (AND) with the
+"Show" cell and the "Kind" of instruction, and a combination that holds no sample is refused
+with the old filters kept. The "Scene ranking" folder lists every region of the scene by p; a click on a row selects that
 region as a click on its box does (the attention panel follows it, the blue box stays). viser
 ignores hotkeys while a text field has focus (typing a note never steps), so after typing a
 note press Tab (to the Save button) or click outside the field before using them.
@@ -22,13 +26,15 @@ from collections.abc import Callable
 import numpy as np
 import viser
 
+from core_model.scoring.calibration import reliability
 from core_model.scoring.evaluate import confusion
 from core_model.scoring.predictions import Top1
+from drawing.reliability import reliability_diagram
 from recordings.labels import LabelStore, LabelStoreError
 from recordings.suggest import CATEGORIES, DESCRIPTIONS
 
 from .app import PageApp, red_notice
-from .browse import CELLS, FAILURE_CELLS, SORTS, BrowseError, Browser, in_cell
+from .browse import ANY, CELLS, FAILURE_CELLS, SORTS, BrowseError, Browser, bin_labels, in_cell
 from .labelling import Labeller
 from .samples import DataSource, SampleView
 from .state import Session
@@ -80,6 +86,9 @@ class DatasetPage:
         with gui.add_folder("Samples"):
             self.labels_of = {cell_label(self.browser, c): c for c in self.browser.cells}
             self.cell = gui.add_dropdown("Show", list(self.labels_of))
+            self.kind = gui.add_dropdown("Kind", [ANY, *self.browser.kinds],
+                                         hint="instruction kind, as the accuracy by kind "
+                                              "groups them")
             self.order = gui.add_dropdown("Order", list(SORTS))
             self.step_buttons = gui.add_button_group(STEP, (PREVIOUS, NEXT))
             self.goto = gui.add_text("Sample id", "", hint="an id from the predictions file")
@@ -88,8 +97,21 @@ class DatasetPage:
         self.cell.on_update(lambda _: self._quietly(self.set_cell,
                                                     self.labels_of[self.cell.value]))
         self.order.on_update(lambda _: self._quietly(self.set_sort, self.order.value))
+        self.kind.on_update(lambda _: self._quietly(self.set_kind, self.kind.value))
         self.step_buttons.on_click(lambda e: self.step(-1 if e.target.value == PREVIOUS else 1))
         self.go.on_click(lambda _: self.go_to(self.goto.value))
+        with gui.add_folder("Calibration", expand_by_default=False):
+            rel = reliability(np.array([r.p for r in source.predictions]),
+                              np.array([r.label for r in source.predictions]))
+            self.diagram = gui.add_image(
+                reliability_diagram(rel.edges, rel.accuracy, rel.counts, rel.ece,
+                                    title=source.split), label="reliability of the file's p",
+                format="png")
+            self.bins_of = bin_labels(rel)
+            self.bin = gui.add_dropdown("Confidence bin", list(self.bins_of),
+                                        hint="only the samples of one bar of the diagram")
+        self.bin.on_update(lambda _: self._quietly(lambda label: self.set_bin(
+            self.bins_of[label]), self.bin.value))
         with gui.add_folder("Instruction"):
             self.instruction = gui.add_html("")
         command(gui, "Next sample", "N", lambda: self.step(1))
@@ -163,6 +185,20 @@ class DatasetPage:
             self._sync_dropdowns()
             self.show()
 
+    def set_bin(self, bin: int | None) -> None:
+        """Filter by the decision's confidence bin (None: any); refused when it empties the
+        list, which then stays as it was."""
+        with self.lock:
+            self._browse(lambda: self.browser.set_bin(bin), notice="No samples")
+            self._sync_filters()
+            self.show()
+
+    def set_kind(self, kind: str) -> None:
+        with self.lock:
+            self._browse(lambda: self.browser.set_kind(kind), notice="No samples")
+            self._sync_filters()
+            self.show()
+
     def choose(self, category: str) -> None:
         with self.lock:
             self.labeller.choose(category)
@@ -219,6 +255,16 @@ class DatasetPage:
         finally:
             self.quiet = False
 
+    def _sync_filters(self) -> None:
+        """Show the browser's bin and kind (after a refused change, the old ones)."""
+        self.quiet = True
+        try:
+            self.bin.value = next(label for label, k in self.bins_of.items()
+                                  if k == self.browser.bin)
+            self.kind.value = self.browser.kind
+        finally:
+            self.quiet = False
+
     def close(self) -> None:
         """The tab went away; nothing of it runs in the background."""
 
@@ -244,7 +290,7 @@ class DatasetPage:
         self.named.content = self._named_html()
         b, pred = self.browser, v.prediction
         truth = "the target" if pred.label else "not the target"
-        line = (f"<b>{b.pos + 1} of {len(b.order)}</b> ({esc(b.cell)}, {esc(b.sort)})<br>"
+        line = (f"<b>{b.pos + 1} of {len(b.order)}</b> ({esc(b.filters)}, {esc(b.sort)})<br>"
                 f"<b>{esc(pred.id)}</b> in {esc(pred.image_file)}: candidate "
                 f"<b>r{v.candidate}</b> (blue) is {truth} (green); p=<b>{pred.p:.4f}</b> "
                 f"&rarr; <b class=\"tdu-outcome\">{esc(pred.outcome)}</b>; {top1_html(v.top1)}")
