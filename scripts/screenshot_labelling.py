@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from playwright.sync_api import sync_playwright
+from screenshot_viewer import CHROMIUM_ARGS, shoot_with_word  # a sibling script
 
 from core_model import InstructionTokenizer, Scorer, TargetDependentUniter, make_config
 from core_model.data.dataset import MLUFIDataset
@@ -31,10 +32,6 @@ from core_model.scoring.evaluate import predict
 from recordings.labels import LabelStore
 from viewer.dataset_mode import DatasetApp
 from viewer.samples import DataSource
-
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update",
-                 "--disable-sync"]
 
 
 def spread_random_model(data: Path, out: Path) -> Path:
@@ -105,12 +102,7 @@ def main() -> None:
             pieces = tab.view.session.result.encoding.pieces
             words = [i for i, w in enumerate(pieces) if w.isalpha() and len(w) > 3]
             word = words[-1] if words else 1
-            page.get_by_label("Word", exact=True).click()
-            page.get_by_role("option", name=f"{word}: {pieces[word]}", exact=True).click()
-            for close in page.locator(".mantine-Notification-closeButton").all():
-                close.click()      # the "software WebGL rendering" notice covers the image
-            time.sleep(3)          # let the image texture arrive and render
-            page.screenshot(path=args.out)
+            shoot_with_word(page, word, pieces, args.out)
             browser.close()
     finally:
         app.stop()

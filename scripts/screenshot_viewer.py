@@ -11,7 +11,7 @@ import socket
 import time
 from pathlib import Path
 
-from playwright.sync_api import sync_playwright
+from playwright.sync_api import Page, sync_playwright
 
 from core_model import Scorer
 from viewer.app import StartScene, ViewerApp
@@ -21,6 +21,17 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-
                  "--disable-background-networking", "--disable-component-update",
                  "--disable-sync"]
 INSTRUCTION_INPUT = "xpath=//label[normalize-space()='Instruction']/ancestor::*[.//input][1]//input"
+
+
+def shoot_with_word(page: Page, word: int, pieces: list[str], out: str | Path) -> None:
+    """Pick word piece `word` in the attention panel (its boxes tint), then save the page.
+    scripts/screenshot_labelling.py ends the same way."""
+    page.get_by_label("Word", exact=True).click()
+    page.get_by_role("option", name=f"{word}: {pieces[word]}", exact=True).click()
+    for close in page.locator(".mantine-Notification-closeButton").all():
+        close.click()      # the "software WebGL rendering" notice covers the image
+    time.sleep(3)          # let the image texture arrive and render
+    page.screenshot(path=str(out))
 
 
 def main() -> None:
@@ -61,13 +72,7 @@ def main() -> None:
                     break
                 time.sleep(0.1)
             pieces = tab.session.result.encoding.pieces
-            page.get_by_label("Word", exact=True).click()
-            word = min(args.word, len(pieces) - 1)
-            page.get_by_role("option", name=f"{word}: {pieces[word]}", exact=True).click()
-            for close in page.locator(".mantine-Notification-closeButton").all():
-                close.click()      # the "software WebGL rendering" notice covers the image
-            time.sleep(3)          # let the image texture arrive and render
-            page.screenshot(path=args.out)
+            shoot_with_word(page, min(args.word, len(pieces) - 1), pieces, args.out)
             browser.close()
     finally:
         app.stop()

@@ -19,7 +19,16 @@ from core_model.scoring.compare import PAIR_CELLS, Comparison, sorted_groups
 
 from .app import PageApp, red_notice
 from .browse import SORTS, compare_browser
-from .dataset_mode import NEXT, PREVIOUS, STEP, DatasetPage, cell_label, command
+from .dataset_mode import (
+    NEXT,
+    PREVIOUS,
+    STEP,
+    DatasetPage,
+    cell_label,
+    command,
+    mismatch_html,
+    ringed_html,
+)
 from .samples import DataSource, SampleView
 from .state import Session
 from .views import esc, page_frame, pieces_html, text_html
@@ -116,11 +125,8 @@ class ComparePage(DatasetPage):
             line += (f"<br>{model}: p=<b>{pred.p:.4f}</b> &rarr; "
                      f'<b class="tdu-outcome-{model.lower()}">{esc(pred.outcome)}</b>')
             if view.mismatch:
-                line += (f' <span style="color:#b00">(this page scores p={view.p:.4f}: were '
-                         f'the predictions made by another checkpoint?)</span>')
-        if s.selected != v.candidate:
-            line += f"<br>attention of <b>region {s.selected}</b> (ringed); step to reset"
-        self.status.content = text_html(line)
+                line += " " + mismatch_html(view.p)
+        self.status.content = text_html(line + ringed_html(s.selected, v.candidate))
 
     def _summary_html(self) -> str:
         groups = self.comparison.by_kind()

@@ -59,6 +59,19 @@ def top1_html(t: Top1) -> str:
     return f'top-1: <b class="tdu-top1">{word}</b> ({how}; p={t.p:.4f})'
 
 
+def mismatch_html(p: float) -> str:
+    """Said when the page's p for the candidate is not the predictions file's."""
+    return (f'<span style="color:#b00">this page scores p={p:.4f}: were the predictions made '
+            f'by another checkpoint?</span>')
+
+
+def ringed_html(selected: int, candidate: int) -> str:
+    """Whose attention is shown, when a click chose another region than the candidate."""
+    if selected == candidate:
+        return ""
+    return f"<br>attention of <b>region {selected}</b> (ringed); step to reset"
+
+
 def cell_label(browser: Browser, cell: str) -> str:
     name = "failures (FP + FN)" if cell == "failures" else cell
     return f"{name}: {browser.count(cell)}"
@@ -295,11 +308,8 @@ class DatasetPage:
                 f"<b>r{v.candidate}</b> (blue) is {truth} (green); p=<b>{pred.p:.4f}</b> "
                 f"&rarr; <b class=\"tdu-outcome\">{esc(pred.outcome)}</b>; {top1_html(v.top1)}")
         if v.mismatch:
-            line += (f'<br><span style="color:#b00">this page scores p={v.p:.4f}: were the '
-                     f'predictions made by another checkpoint?</span>')
-        if s.selected != v.candidate:
-            line += f"<br>attention of <b>region {s.selected}</b> (ringed); step to reset"
-        self.status.content = text_html(line)
+            line += "<br>" + mismatch_html(v.p)
+        self.status.content = text_html(line + ringed_html(s.selected, v.candidate))
 
     def _named_html(self) -> str:
         """The suggestions for a failure and the regions each names, with rank and p."""
