@@ -1,6 +1,7 @@
-"""`tdu-viewer --data ...` in headless Chromium: a click on a ranked row selects its box, and
-with `--failures --labels ...` keys and buttons step and label, and the label the page says it
-saved is the row in SQLite."""
+"""`tdu-viewer --data ...` in headless Chromium: a click on a ranked row selects its box, a
+reliability bin of the Calibration folder filters the samples, and with `--failures --labels
+...` keys and buttons step and label, and the label the page says it saved is the row in
+SQLite."""
 
 import re
 import shutil
@@ -12,11 +13,14 @@ import sys
 import time
 from contextlib import contextmanager
 
+import numpy as np
 import pytest
 
+from core_model.scoring.calibration import confidence_bins, reliability
 from core_model.scoring.predictions import read_predictions
+from viewer.browse import bin_labels, bin_range
 
-from .test_viewer_browser import ARGS, CHROMIUM, wait_for
+from .test_viewer_browser import ARGS, CHROMIUM, choose, wait_for
 from .test_viewer_dataset import one_thread, run  # noqa: F401  (module fixtures)
 
 pytestmark = pytest.mark.browser
@@ -133,4 +137,34 @@ def test_a_click_on_a_ranked_row_selects_that_box(run):  # noqa: F811
             "the attention panel did not follow the row"
         assert f"attention of <b>region {other}</b> (ringed)" in page.content()
         assert f"candidate <b>r{first.cand_idx}</b> (blue)" in page.content()
+        browser.close()
+
+
+def test_a_reliability_bin_filters_the_samples(run):  # noqa: F811
+    """Picking a bar of the Calibration folder's diagram shows only that bin's samples."""
+    if shutil.which(CHROMIUM) is None:
+        pytest.fail(f"browser tests need Debian's chromium at {CHROMIUM}")
+    from playwright.sync_api import sync_playwright
+    records = read_predictions(run[2])
+    p = np.array([r.p for r in records])
+    bins = confidence_bins(p)
+    labels = bin_labels(reliability(p, np.array([r.label for r in records])))
+    label, k = min(((lab, k) for lab, k in labels.items() if k is not None),
+                   key=lambda item: int(np.sum(bins == item[1])))
+    inside = [r for r, b in zip(records, bins, strict=True) if b == k]
+    assert 0 < len(inside) < len(records)
+    with serving(run) as url, sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        page = browser.new_page(viewport={"width": 1500, "height": 950})
+        page.goto(url)
+        page.get_by_role("button", name="Go to id").wait_for(timeout=60_000)
+        assert wait_for(lambda: f"1 of {len(records)}</b>" in page.content())
+        page.get_by_text("Calibration", exact=True).click()
+        choose(page, "Confidence bin", label)
+        assert wait_for(lambda: f"1 of {len(inside)}</b> (all, confidence {bin_range(k)}"
+                        in page.content()), "the bin did not filter the samples"
+        assert f"<b>{inside[0].id}</b> in " in page.content()
+        if len(inside) > 1:
+            page.keyboard.press("n")
+            assert wait_for(lambda: f"<b>{inside[1].id}</b> in " in page.content())
         browser.close()
