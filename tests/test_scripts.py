@@ -144,3 +144,17 @@ def test_screenshot_viewer_saves_the_page_with_the_scene(tmp_path):
     image = cv2.imread(str(shot))
     assert image.shape == (600, 900, 3)
     assert image.std() > 20      # a rendered page, not a blank one
+
+
+@pytest.mark.slow
+@pytest.mark.browser
+@pytest.mark.parametrize("name, says", [("screenshot_labelling.py", "model: "),
+                                        ("screenshot_compare.py", "B: ")])
+def test_dataset_mode_screenshots_save_the_page(tmp_path, name, says):
+    """The labelling and compare pages, on their default generated split and models."""
+    shot = tmp_path / "shot.png"
+    out = script(name, "--out", shot, "--size", "900x600", cwd=tmp_path, timeout=400)
+    assert says in out and f"wrote {shot}" in out
+    image = cv2.imread(str(shot))
+    assert image.shape == (600, 900, 3)
+    assert image.std() > 20
