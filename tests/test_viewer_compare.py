@@ -4,6 +4,7 @@ cell's samples, the page shows both p's and both rankings, and bad flags are ref
 import re
 import threading
 
+import numpy as np
 import pytest
 import torch
 
@@ -90,6 +91,39 @@ def test_the_page_shows_both_ps_and_both_rankings_of_an_a_right_b_wrong_sample(s
             assert [p for _, _, p in rows] == sorted((p for _, _, p in rows), reverse=True)
             assert all(abs(p - probs[k]) < 6e-5 for _, k, p in rows)
         page.step(1)
+
+
+def test_a_ranked_row_selects_the_region_in_both_models_and_shows_both_attentions(
+        server, pair_run):  # noqa: F811
+    """The clicked region's attention is each model's own, at the panel's layer and head."""
+    data, (ckpt_a, preds_a), (ckpt_b, preds_b), comparison = pair_run
+    sources = tuple(DataSource.open(Scorer.from_checkpoint(c), c, data, "test", predictions=p,
+                                    progress=False) for c, p in ((ckpt_a, preds_a),
+                                                                 (ckpt_b, preds_b)))
+    torch.manual_seed(1)
+    with torch.no_grad():       # B's attention differs from A's, so a mix-up would show
+        for param in sources[1].scorer.model.parameters():
+            param.add_(0.05 * torch.randn_like(param))
+    page = ComparePage(server.gui, server.scene, sources, comparison, threading.Lock())
+    a, b = (view.session.result for view in page.views)
+    rank_b = {k: i + 1 for i, k in enumerate(b.ranked())}
+    first = page.table.order[0]
+    assert page.table.rows[0].label == (f"1. region {first} · p={a.probs[first]:.4f} · "
+                                        f"B {b.probs[first]:.4f} (#{rank_b[first]})")
+    other = next(k for k in page.table.order if k != page.view.candidate)
+    page.table.on_pick(other)                   # what a click on its row does
+    assert [view.session.selected for view in page.views] == [other, other]
+    assert f"Candidate <b>region {other}</b>" in page.attention.caption.content
+    page.view.session.options.layer, page.view.session.options.head = 0, 1
+    page._attention_changed()                   # what the Layer and Head dropdowns do
+    html = page.both_words.content
+    assert "layer <b>0</b>, head <b>1</b>" in html
+    for model, result in (("a", a), ("b", b)):
+        table = html.split(f'class="tdu-r2w-{model}"')[1].split("</table>")[0]
+        shown = [float(v) for v in re.findall(r'class="v"[^>]*>([\d.]+)<', table)]
+        want = result.attention_of(other)[0, 1][result.layout.target, result.layout.text]
+        assert np.allclose(shown, want, atol=6e-5)
+    assert not np.allclose(a.attention_of(other)[0, 1], b.attention_of(other)[0, 1], atol=1e-3)
 
 
 def test_compare_flags_are_refused_where_they_make_no_sense(run, capsys):  # noqa: F811

@@ -3,8 +3,11 @@
 The page steps through the samples of a comparison cell ("A right B wrong", ...), shows both
 p's and both models' rankings of the scene's candidates side by side, and sums the comparison
 up as `tdu compare` does (core_model/scoring/compare.py: the same counts and McNemar's p). The
-picture and the attention panel are model A's; the navigation events (step, go to, filter,
-order) are dataset mode's, so they behave the same in both modes.
+picture and the attention panel are model A's; "Attention, A and B" shows both models'
+[TARGET] -> word bars and B's matrix for the selected candidate, at the layer and head the
+attention panel chose. A click on a box or on a row of "Scene ranking" selects that region in
+both models. The navigation events (step, go to, filter, order) are dataset mode's, so they
+behave the same in both modes.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import viser
 
 from core_model import ScoreResult
 from core_model.scoring.compare import PAIR_CELLS, Comparison, sorted_groups
+from drawing.heatmap import heatmap
 
 from .app import PageApp, red_notice
 from .browse import SORTS, compare_browser
@@ -30,8 +34,8 @@ from .dataset_mode import (
     ringed_html,
 )
 from .samples import DataSource, SampleView
-from .state import Session
-from .views import esc, page_frame, pieces_html, text_html
+from .state import Session, ViewOptions, attention_views
+from .views import BLANK, CandidateTable, bars_html, esc, page_frame, pieces_html, text_html
 
 MODELS = ("A", "B")
 
@@ -46,6 +50,22 @@ def ranking_html(model: str, result: ScoreResult, candidate: int) -> str:
     return (f'<table class="tdu-rank-{model.lower()}" cellpadding="1" '
             f'style="border-collapse:collapse">'
             f'<tr><th colspan="3" style="text-align:left">model {model}</th></tr>{rows}</table>')
+
+
+def words_side_by_side_html(results: tuple[ScoreResult, ScoreResult], candidate: int,
+                            options: ViewOptions) -> str:
+    """Each model's [TARGET] -> word pieces attention of one candidate, in two columns."""
+    columns = []
+    for model, result in zip(MODELS, results, strict=True):
+        views = attention_views(result, candidate, options)
+        columns.append('<div style="flex:1;min-width:0">' + bars_html(
+            [f"{i}: {p}" for i, p in enumerate(result.encoding.pieces)], views.target_words,
+            f"tdu-r2w-{model.lower()}", f"model {model}: p={result.probs[candidate]:.4f}")
+            + "</div>")
+    return (text_html(f"Region <b>{candidate}</b> ([TARGET]) &rarr; word pieces, layer "
+                      f"<b>{options.layer}</b>, head <b>{options.head}</b> (the attention "
+                      f"panel's choice):")
+            + f'<div style="display:flex;gap:8px">{"".join(columns)}</div>')
 
 
 class ComparePage(DatasetPage):
@@ -87,6 +107,12 @@ class ComparePage(DatasetPage):
             self.instruction = gui.add_html("")
         with gui.add_folder("Rankings"):
             self.rankings = gui.add_html("")
+        with gui.add_folder("Attention, A and B"):
+            self.both_words = gui.add_html("")
+            self.matrix_b = gui.add_image(BLANK, label="model B's attention matrix: rows "
+                                          "attend to columns, colour scaled to its max",
+                                          format="png")
+        self.table = CandidateTable(gui, self.pick, title="Scene ranking (A; B's p beside)")
         command(gui, "Next sample", "N", lambda: self.step(1))
         command(gui, "Previous sample", "P", lambda: self.step(-1))
         self.show()
@@ -110,10 +136,25 @@ class ComparePage(DatasetPage):
                       for m, v in zip(MODELS, self.views, strict=True)) + "</div>")
         self._draw()
 
+    def pick(self, region: int) -> None:
+        """A ranked row's click: select that region in both models."""
+        with self.lock:
+            for view in self.views:
+                view.session.pick(region)
+            self._draw()
+
+    def _clicked(self, x: float, y: float) -> None:
+        with self.lock:
+            k = self.view.session.pick_at(x, y)
+            if k is not None:
+                self.views[1].session.pick(k)
+                self._draw()
+
     def _draw(self) -> None:
         v, s = self.view, self.view.session
         self.image.show(v.canvas())
         self.attention.show(s.result, s.selected)
+        self._draw_both(s.selected)
         b, pair = self.browser, self.pairs[v.prediction.id]
         truth = "the target" if pair.a.label else "not the target"
         line = (f"<b>{b.pos + 1} of {len(b.order)}</b> ({esc(b.cell)}, {esc(b.sort)})<br>"
@@ -127,6 +168,20 @@ class ComparePage(DatasetPage):
             if view.mismatch:
                 line += " " + mismatch_html(view.p)
         self.status.content = text_html(line + ringed_html(s.selected, v.candidate))
+
+    def _draw_both(self, selected: int) -> None:
+        """The ranked rows (A's order, B's p and rank beside) and both models' attention of
+        the selected region; B's maps are computed for that region only."""
+        a, b = (view.session.result for view in self.views)
+        rank_b = {k: i + 1 for i, k in enumerate(b.ranked())}
+        marks = {k: f"B {b.probs[k]:.4f} (#{rank_b[k]})" for k in range(len(b.probs))}
+        self.table.show(a, len(a.probs), selected, marks=marks)
+        options = self.view.session.options
+        self.both_words.content = words_side_by_side_html((a, b), selected, options)
+        matrix = attention_views(b, selected, options).matrix
+        self.matrix_b.image = heatmap(matrix, b.labels, b.labels,
+                                      blocks=(b.layout.target, b.layout.context.start),
+                                      highlight=b.layout.region(selected))
 
     def _summary_html(self) -> str:
         groups = self.comparison.by_kind()
