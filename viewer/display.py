@@ -1,5 +1,5 @@
-"""How the page shows an image: scaled to fit, with the legends to its right, and a click on the
-canvas mapped back to the image's pixels."""
+"""How the page shows an image: scaled to fit, with the legends to its right, and a click or a
+dragged rectangle on the canvas mapped back to the image's pixels."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from viser.transforms import SO3
 
 DISPLAY_MAX_SIDE = 1024   # the page never needs more; keeps JPEG updates a few ms
 MAX_UPSCALE = 2.0
@@ -38,3 +39,19 @@ def scaled_image(image: np.ndarray, display: Display) -> np.ndarray:
         return image.copy()
     interpolation = cv2.INTER_AREA if display.scale < 1 else cv2.INTER_LINEAR
     return cv2.resize(image, (display.width, display.height), interpolation=interpolation)
+
+
+def screen_to_plane(position, wxyz, fov: float, aspect: float, sx: float, sy: float
+                    ) -> np.ndarray | None:
+    """Where the camera ray through screen point (sx, sy) (0..1, OpenCV: y down) meets the
+    z = 0 plane of the image mesh, in world units; None when it runs parallel or away. viser's
+    camera is a pinhole with vertical `fov`, its orientation `wxyz` the OpenCV camera frame
+    (x right, y down, z forward) in world coordinates; a rectangle drag reports only screen
+    corners, so the page casts their rays itself."""
+    t = np.tan(fov / 2)
+    ray = SO3(np.asarray(wxyz, np.float64)).as_matrix() @ np.array(
+        [(2 * sx - 1) * t * aspect, (2 * sy - 1) * t, 1.0])
+    origin = np.asarray(position, np.float64)
+    if abs(ray[2]) < 1e-12 or -origin[2] / ray[2] <= 0:
+        return None
+    return origin + (-origin[2] / ray[2]) * ray

@@ -17,6 +17,7 @@ from core_model import ModelConfig, ScoreResult
 from core_model.model.tokenizer import Encoding
 from drawing.heatmap import heatmap
 
+from .display import screen_to_plane
 from .state import ViewOptions, attention_views
 
 IMAGE_HEIGHT = 3.0   # world units of the image mesh; its width follows the aspect ratio
@@ -64,9 +65,19 @@ class ImageView:
         origin, direction = np.array(event.ray_origin), np.array(event.ray_direction)
         if abs(direction[2]) < 1e-9:
             return
-        p = origin + (-origin[2] / direction[2]) * direction   # hit on the z = 0 plane
+        self.on_click(*self.canvas_point(origin + (-origin[2] / direction[2]) * direction))
+
+    def canvas_point(self, world: np.ndarray) -> tuple[float, float]:
+        """A point of the z = 0 plane -> canvas pixels (the mesh is centred on the origin)."""
         rw, rh = self.world_size
-        self.on_click((p[0] / rw + 0.5) * self.size[0], (p[1] / rh + 0.5) * self.size[1])
+        return (world[0] / rw + 0.5) * self.size[0], (world[1] / rh + 0.5) * self.size[1]
+
+    def screen_to_canvas(self, camera: viser.CameraHandle, sx: float, sy: float
+                         ) -> tuple[float, float] | None:
+        """A screen point (0..1) of this camera -> canvas pixels, for rectangle drags."""
+        world = screen_to_plane(camera.position, camera.wxyz, float(camera.fov),
+                                float(camera.aspect), sx, sy)
+        return None if world is None else self.canvas_point(world)
 
     def fit_camera(self, camera: viser.CameraHandle) -> None:
         """Look straight at the whole image (OpenCV convention: x right, y down, so the
