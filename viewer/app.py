@@ -1,7 +1,8 @@
 """The viser app: a server whose every browser tab gets its own interactive page.
 
 Interactive mode: one scene (from the command line, or uploaded into a tab), an instruction box
-that rescores as the user types, boxes coloured by p(target), and the attention panel.
+that rescores as the user types, boxes coloured by p(target), the attention panel, and an
+editable candidate set (viewer/edit_panel.py).
 PageApp is the server either mode runs on (dataset mode's page is in dataset_mode.py).
 """
 
@@ -24,6 +25,8 @@ from core_model.model.tokenizer import TokenizerError
 from core_model.runtime.threads import idle_cores
 
 from .access import ConnectionGuard, new_token
+from .edit_panel import Edit, EditPanel
+from .edits import CandidateEdits, EditError
 from .regions import propose_regions
 from .scheduler import ScoringQueue
 from .state import Session
@@ -82,7 +85,8 @@ class InteractivePage:
     def __init__(self, gui: viser.GuiApi, scene_api: viser.SceneApi, scorer: Scorer,
                  start: StartScene, scoring: ScoringQueue | None = None,
                  notify: Callable[[str, str], None] = lambda title, body: None,
-                 camera: viser.CameraHandle | None = None):
+                 camera: viser.CameraHandle | None = None,
+                 download: Callable[[str, bytes], None] | None = None):
         self.lock = threading.RLock()
         self.camera = camera
         self.scoring = scoring          # None: score on the debounce timer's thread
@@ -115,6 +119,10 @@ class InteractivePage:
             self.upload_status = gui.add_html("")
             self.upload.on_upload(lambda _: self.load_upload(self.upload.value.name,
                                                              self.upload.value.content))
+        self.edit_panel = EditPanel(gui, scene_api, self.image, self.apply_edit,
+                                    lambda: self.session.selected,
+                                    lambda: self.session.loaded.display, download)
+        self.edit_panel.reset(CandidateEdits.of(start.scene), start.examples)
         self.set_instruction(self.instruction.text.value)
         if camera is not None:
             self._fit_camera()
@@ -169,17 +177,38 @@ class InteractivePage:
         with self.lock:
             self.redraw()
 
+    def apply_edit(self, change: Edit, what: str) -> bool:
+        """Edit the candidate set, rescan the scene with it and rescore (a drawn box becomes
+        the selection); a refused edit changes nothing and says why."""
+        with self.lock:
+            edits, ld = self.edit_panel.edits, self.session.loaded
+            before = (edits.boxes, edits.features, edits.drawn)
+            try:
+                k = change(edits)
+                self.session.load(edits.scene(), ld.name, ld.examples)
+            except (EditError, SceneError, BoxError) as exc:
+                edits.boxes, edits.features, edits.drawn = before
+                self.edit_panel.say(f"Not changed: {exc}", error=True)
+                return False
+            if k is not None:
+                self.session.pick(k)
+            self.set_instruction(self.session.instruction)   # the one the page shows
+            state = "edited" if edits.edited else "as proposed"
+            self.edit_panel.say(f"{what}; {len(edits.boxes)} boxes ({state}).")
+            return True
+
     def load_upload(self, name: str, data: bytes) -> bool:
         """Replace this tab's scene by an uploaded image; a bad file only earns a message."""
         with self.lock:
             try:
                 image = image_from_upload(name, data)
-                self.session.load(Scene(boxes=propose_regions(image), image=image), name,
-                                  self.session.loaded.examples)
+                scene = Scene(boxes=propose_regions(image), image=image)
+                self.session.load(scene, name, self.session.loaded.examples)
             except (SceneError, BoxError) as exc:
                 self.upload_status.content = text_html(f"<b>Upload refused:</b> {esc(exc)}")
                 self.notify("Upload refused", str(exc))
                 return False
+            self.edit_panel.reset(CandidateEdits.of(scene), self.session.loaded.examples)
             self.upload_status.content = text_html(
                 f"Showing <b>{esc(name)}</b> ({image.shape[1]} x {image.shape[0]}), "
                 f"{len(self.session.loaded.scene)} proposed regions.")
@@ -315,7 +344,8 @@ class ViewerApp(PageApp):
 
     def _page(self, client: viser.ClientHandle) -> InteractivePage:
         return InteractivePage(client.gui, client.scene, self.scorer, self.start_scene,
-                               self.scoring, notify=red_notice(client), camera=client.camera)
+                               self.scoring, notify=red_notice(client), camera=client.camera,
+                               download=client.send_file_download)
 
     def stop(self) -> None:
         super().stop()

@@ -85,6 +85,14 @@ class CandidateEdits:
         if self.features is not None:
             self.features = np.delete(self.features, k, axis=0)
 
+    def replace_all(self, boxes) -> None:
+        """Every box at once (a regions file loaded on the page), each clipped and checked."""
+        self._refuse_new_geometry("loaded")
+        clipped = np.stack([self.clip(b) for b in np.asarray(boxes, np.float64).reshape(-1, 4)])
+        if not 0 < len(clipped) <= MAX_REGIONS:
+            raise EditError(f"a scene takes 1 to {MAX_REGIONS} regions; got {len(clipped)}")
+        self.boxes, self.drawn = clipped, len(clipped)
+
     def restore(self) -> None:
         """Back to the boxes the scene came with."""
         fresh = CandidateEdits.of(self.original)

@@ -40,38 +40,58 @@ def load_regions(path: str | Path) -> Regions:
     """Read and check a regions file; every problem raises SceneError naming the file."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
+        text = path.read_text()
     except FileNotFoundError:
         raise SceneError(f"regions file {path} does not exist") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError) as exc:
         raise SceneError(f"regions file {path} is not readable JSON: {exc}") from exc
+    return parse_regions(text, str(path), features_dir=path.parent)
+
+
+def parse_regions(text: str, source: str, features_dir: Path | None) -> Regions:
+    """Check a regions file's text. `features_dir` is where a named features file is read from;
+    None (an upload from the browser) refuses one, since the viewer reads no file the browser
+    names."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise SceneError(f"regions file {source} is not readable JSON: {exc}") from exc
     if not isinstance(data, dict) or "boxes" not in data:
-        raise SceneError(f"regions file {path} must be a JSON object with a 'boxes' list")
+        raise SceneError(f"regions file {source} must be a JSON object with a 'boxes' list")
     fmt = data.get("box_format", "xyxy")
     if fmt not in ("xyxy", "xywh"):
-        raise SceneError(f"{path}: box_format must be 'xyxy' or 'xywh', not {fmt!r}")
+        raise SceneError(f"{source}: box_format must be 'xyxy' or 'xywh', not {fmt!r}")
     try:
         raw = data["boxes"]
         if fmt == "xywh":
             raw = [xywh_to_xyxy(*b) for b in raw]
         boxes = as_boxes(raw)
     except (BoxError, TypeError, ValueError) as exc:
-        raise SceneError(f"{path}: {exc}") from exc
+        raise SceneError(f"{source}: {exc}") from exc
     features = None
     if data.get("features"):
-        features = _load_features(path.parent / data["features"], len(boxes))
+        if features_dir is None:
+            raise SceneError(f"{source} names a features file; an uploaded regions file cannot "
+                             f"(the viewer reads no file the browser names): start tdu-viewer "
+                             f"with --regions {source} to use it")
+        features = _load_features(features_dir / data["features"], len(boxes))
     instructions = data.get("instructions", [])
     if not isinstance(instructions, list) or not all(isinstance(t, str) for t in instructions):
-        raise SceneError(f"{path}: 'instructions' must be a list of strings")
+        raise SceneError(f"{source}: 'instructions' must be a list of strings")
     return Regions(boxes=boxes, features=features, instructions=instructions)
+
+
+def regions_json(boxes: np.ndarray, instructions: list[str] = ()) -> str:
+    """A regions file's text, one box a line (what load_regions and parse_regions read)."""
+    rows = ",\n  ".join(json.dumps(b) for b in np.round(np.asarray(boxes, float), 1).tolist())
+    return (f'{{"boxes": [\n  {rows}],\n "instructions": '
+            f'{json.dumps(list(instructions), indent=2)}}}\n')
 
 
 def write_regions(path: str | Path, boxes: np.ndarray, instructions: list[str] = ()) -> Path:
     """A regions file the viewer (and load_regions) reads back."""
     path = Path(path)
-    rows = ",\n  ".join(json.dumps(b) for b in np.round(np.asarray(boxes, float), 1).tolist())
-    path.write_text(f'{{"boxes": [\n  {rows}],\n "instructions": '
-                    f'{json.dumps(list(instructions), indent=2)}}}\n')
+    path.write_text(regions_json(boxes, instructions))
     return path
 
 
