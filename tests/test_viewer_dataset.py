@@ -149,9 +149,9 @@ def test_sorting_by_confidence_keeps_the_shown_sample():
     assert ids(b) == ["s2", "s1", "s4", "s5", "s3", "s0", "s6"] and b.current.id == "s3"
     b.set_sort("p descending")
     assert ids(b) == ["s6", "s0", "s3", "s5", "s4", "s1", "s2"] and b.current.id == "s3"
-    b.set_sort("|p - 0.5| ascending (least sure first)")
+    b.set_sort("confidence ascending (least sure first)")
     assert ids(b)[:2] == ["s4", "s5"] and ids(b)[-1] == "s6"
-    b.set_sort("|p - 0.5| descending (surest first)")
+    b.set_sort("confidence descending (surest first)")
     assert ids(b)[0] == "s6"
     with pytest.raises(BrowseError, match="unknown order"):
         b.set_sort("by colour")
@@ -212,7 +212,7 @@ def test_cell_bin_and_kind_filters_combine_and_keep_the_shown_sample():
     assert ids(b) == ["k2"] and b.filters == "failures, confidence 0.93-1.00, kind relation"
     b.set_bin(None)
     assert ids(b) == ["k2", "k4"] and b.current.id == "k2"
-    b.set_sort("|p - 0.5| ascending (least sure first)")
+    b.set_sort("confidence ascending (least sure first)")
     assert ids(b) == ["k4", "k2"] and b.current.id == "k2"
     b.set_kind(ANY)
     assert ids(b) == ["k4", "k1", "k2"]

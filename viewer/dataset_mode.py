@@ -34,9 +34,22 @@ from recordings.labels import LabelStore, LabelStoreError
 from recordings.suggest import CATEGORIES, DESCRIPTIONS
 
 from .app import PageApp, red_notice
-from .browse import ANY, CELLS, FAILURE_CELLS, SORTS, BrowseError, Browser, bin_labels, in_cell
+from .browse import (
+    ANY,
+    CELLS,
+    FAILURE_CELLS,
+    LABELS,
+    SUGGESTED,
+    TOP1,
+    BrowseError,
+    Browser,
+    bin_labels,
+    in_cell,
+)
+from .grid import GridLayout, ImageCache, grid_canvas
 from .labelling import Labeller
 from .samples import DataSource, SampleView
+from .scene_index import SceneIndex
 from .state import Session
 from .views import CandidateTable, error_html, esc, page_frame, pieces_html, text_html
 
@@ -78,17 +91,27 @@ def cell_label(browser: Browser, cell: str) -> str:
 
 
 class DatasetPage:
-    """One tab of dataset mode (with `labeller`: the failure labelling page)."""
+    """One tab of dataset mode (with `labeller`: the failure labelling page; with `index`, the
+    app's SceneIndex: the top-1, suggestion and margin filters and sort)."""
+
+    grid_on = False                 # the picture shows the view's tiles instead of a sample
+    layout = GridLayout()
+    index: SceneIndex | None = None
 
     def __init__(self, gui: viser.GuiApi, scene_api: viser.SceneApi, source: DataSource,
                  scoring_lock: threading.Lock, *, failures: bool = False,
-                 labeller: Labeller | None = None,
+                 labeller: Labeller | None = None, index: SceneIndex | None = None,
                  notify: Callable[[str, str], None] = lambda title, body: None,
                  camera: viser.CameraHandle | None = None):
         self.lock = threading.RLock()
         self.source, self.labeller, self.notify, self.camera = source, labeller, notify, camera
-        self.browser = Browser(source.predictions, FAILURE_CELLS if failures else CELLS)
+        self.index = index
+        label_of = (None if labeller is None else
+                    lambda r: getattr(labeller.store.get(source.key(r)), "category", None))
+        self.browser = Browser(source.predictions, FAILURE_CELLS if failures else CELLS,
+                               index=index, label_of=label_of)
         self.view = SampleView(source, Session(source.scorer, scoring_lock))
+        self.images = ImageCache(source.image)
         self.quiet = False      # set while the server itself changes a dropdown
 
         self.image, self.attention = page_frame(gui, scene_api, source.scorer.config,
@@ -102,11 +125,36 @@ class DatasetPage:
             self.kind = gui.add_dropdown("Kind", [ANY, *self.browser.kinds],
                                          hint="instruction kind, as the accuracy by kind "
                                               "groups them")
-            self.order = gui.add_dropdown("Order", list(SORTS))
+            self.order = gui.add_dropdown("Order", self.browser.sorts)
             self.step_buttons = gui.add_button_group(STEP, (PREVIOUS, NEXT))
+            self.grid = gui.add_checkbox("Grid", False, hint="tiles of this view's samples, a "
+                                         "page at a time (N/P move pages); a click on a tile "
+                                         "opens it")
             self.goto = gui.add_text("Sample id", "", hint="an id from the predictions file")
             self.go = gui.add_button("Go to id")
             self.nav = gui.add_html("")
+            self.index_line = gui.add_html("")
+        with gui.add_folder("Filters", expand_by_default=False):
+            self.top1 = self.suggested_filter = self.label_filter = None
+            if index is not None:
+                self.top1 = gui.add_dropdown("Top-1", list(TOP1),
+                                             hint="is the scene's best box the target?")
+                self.suggested_filter = gui.add_dropdown(
+                    "Suggested", list(SUGGESTED), hint="a failure's first suggested category")
+                self.top1.on_update(lambda _: self._quietly(self.set_top1, self.top1.value))
+                self.suggested_filter.on_update(lambda _: self._quietly(
+                    self.set_category, self.suggested_filter.value))
+            if labeller is not None:
+                self.label_filter = gui.add_dropdown("Label", list(LABELS),
+                                                     hint="the label store's category")
+                self.label_filter.on_update(lambda _: self._quietly(
+                    self.set_label, self.label_filter.value))
+            self.p_range = gui.add_multi_slider("p range", 0.0, 1.0, 0.01, (0.0, 1.0),
+                                                hint="only samples whose p (the file's) is "
+                                                     "in this range")
+        self.p_range.on_update(lambda _: self._quietly(lambda v: self.set_p_range(*v),
+                                                       self.p_range.value))
+        self.grid.on_update(lambda _: self._quietly(self.set_grid, self.grid.value))
         self.cell.on_update(lambda _: self._quietly(self.set_cell,
                                                     self.labels_of[self.cell.value]))
         self.order.on_update(lambda _: self._quietly(self.set_sort, self.order.value))
@@ -137,6 +185,9 @@ class DatasetPage:
         self.table = CandidateTable(gui, self.pick, title="Scene ranking")
         with self.table.folder:
             self.named = gui.add_html("")
+        if index is not None:
+            index.listen(self._index_moved)
+            self._index_moved()
         self.show()
         if camera is not None:
             self._fit_camera()
@@ -161,12 +212,46 @@ class DatasetPage:
 
     # --- events: each takes the lock, changes the state, redraws what changed ---
     def step(self, delta: int) -> None:
+        """To the next or previous sample, or with the grid on to the first of the next or
+        previous page of tiles."""
         with self.lock:
-            if self.browser.step(delta):
+            b, per = self.browser, self.layout.per_page
+            if self.grid_on:
+                here = self.layout.page_of(b.pos)
+                page = min(max(here + delta, 0), self.layout.page_of(len(b.order) - 1))
+                if page != here:
+                    b.jump(page * per)
+                    self.show()
+                    return
+            elif b.step(delta):
                 self.show()
-            else:
-                self.nav.content = text_html(f"<i>{'first' if delta < 0 else 'last'} sample of "
-                                             f"this view</i>")
+                return
+            self.nav.content = text_html(f"<i>{'first' if delta < 0 else 'last'} "
+                                         f"{'page' if self.grid_on else 'sample'} of this "
+                                         f"view</i>")
+
+    def set_grid(self, on: bool) -> None:
+        """Show the view's samples as tiles (on) or the current sample's picture."""
+        with self.lock:
+            self.grid_on = bool(on)
+            self._sync_filters()
+            self._draw()
+            if self.camera is not None:
+                self._fit_camera()
+
+    def _open_tile(self, x: float, y: float) -> None:
+        """A click on the grid: open the sample of the tile under it, back on the picture."""
+        b = self.browser
+        slot = self.layout.slot_at(x, y)
+        pos = None if slot is None else self.layout.page_of(b.pos) * self.layout.per_page + slot
+        if pos is None or pos >= len(b.order):
+            return
+        b.jump(pos)
+        self.grid_on = False
+        self._sync_filters()
+        self.show()
+        if self.camera is not None:
+            self._fit_camera()
 
     def go_to(self, sample_id: str) -> bool:
         with self.lock:
@@ -194,7 +279,7 @@ class DatasetPage:
 
     def set_sort(self, sort: str) -> None:
         with self.lock:
-            self.browser.set_sort(sort)
+            self._browse(lambda: self.browser.set_sort(sort), notice="Not sorted")
             self._sync_dropdowns()
             self.show()
 
@@ -207,8 +292,24 @@ class DatasetPage:
             self.show()
 
     def set_kind(self, kind: str) -> None:
+        self._filter(lambda: self.browser.set_kind(kind))
+
+    def set_top1(self, top1: str) -> None:
+        self._filter(lambda: self.browser.set_top1(top1))
+
+    def set_category(self, category: str) -> None:
+        self._filter(lambda: self.browser.set_category(category))
+
+    def set_label(self, label: str) -> None:
+        self._filter(lambda: self.browser.set_label(label))
+
+    def set_p_range(self, lo: float, hi: float) -> None:
+        self._filter(lambda: self.browser.set_p_range(lo, hi))
+
+    def _filter(self, change: Callable[[], object]) -> None:
+        """A filter change; refused (the old view kept) when no sample passes them all."""
         with self.lock:
-            self._browse(lambda: self.browser.set_kind(kind), notice="No samples")
+            self._browse(change, notice="No samples")
             self._sync_filters()
             self.show()
 
@@ -236,6 +337,7 @@ class DatasetPage:
             if saved is None:
                 self._show_label(notice=f"Already saved: {lab.choice.category}.")
                 return True
+            self.browser.labelled(pred.id, saved.category)
             self._show_label(notice=f"Saved <b>{esc(saved.category)}</b> for {esc(pred.id)}"
                              f" at {esc(saved.time[11:19])} UTC.")
             return True
@@ -248,7 +350,9 @@ class DatasetPage:
 
     def _clicked(self, x: float, y: float) -> None:
         with self.lock:
-            if self.view.session.pick_at(x, y) is not None:
+            if self.grid_on:
+                self._open_tile(x, y)
+            elif self.view.session.pick_at(x, y) is not None:
                 self._draw()
 
     def _attention_changed(self) -> None:
@@ -269,17 +373,32 @@ class DatasetPage:
             self.quiet = False
 
     def _sync_filters(self) -> None:
-        """Show the browser's bin and kind (after a refused change, the old ones)."""
+        """Show the browser's filters and the grid switch (after a refused change, the old
+        ones)."""
         self.quiet = True
         try:
-            self.bin.value = next(label for label, k in self.bins_of.items()
-                                  if k == self.browser.bin)
-            self.kind.value = self.browser.kind
+            view = self.browser.view
+            self.bin.value = next(label for label, k in self.bins_of.items() if k == view.bin)
+            self.kind.value = view.kind
+            for handle, value in ((self.top1, view.top1), (self.suggested_filter,
+                                  view.category), (self.label_filter, view.label)):
+                if handle is not None:
+                    handle.value = value
+            if tuple(self.p_range.value) != view.p_range:
+                self.p_range.value = view.p_range
+            self.grid.value = self.grid_on
         finally:
             self.quiet = False
 
+    def _index_moved(self) -> None:
+        """The app's SceneIndex scored another scene (called from its thread)."""
+        self.index_line.content = text_html(f'<span class="tdu-index">'
+                                            f'{esc(self.index.progress)}</span>')
+
     def close(self) -> None:
-        """The tab went away; nothing of it runs in the background."""
+        """The tab went away; the app's index stops telling it its progress."""
+        if self.index is not None:
+            self.index.unlisten(self._index_moved)
 
     # --- drawing ---
     def show(self) -> None:
@@ -297,7 +416,7 @@ class DatasetPage:
 
     def _draw(self) -> None:
         v, s = self.view, self.view.session
-        self.image.show(v.canvas())
+        self.image.show(self._grid_canvas() if self.grid_on else v.canvas())
         self.attention.show(s.result, s.selected)
         self.table.show(s.result, len(s.loaded.scene), s.selected, marks=v.named)
         self.named.content = self._named_html()
@@ -309,7 +428,18 @@ class DatasetPage:
                 f"&rarr; <b class=\"tdu-outcome\">{esc(pred.outcome)}</b>; {top1_html(v.top1)}")
         if v.mismatch:
             line += "<br>" + mismatch_html(v.p)
+        if self.grid_on:
+            pages = self.layout.page_of(len(b.order) - 1) + 1
+            line += (f"<br><i>grid page {self.layout.page_of(b.pos) + 1} of {pages}: a click "
+                     f"on a tile opens it</i>")
         self.status.content = text_html(line + ringed_html(s.selected, v.candidate))
+
+    def _grid_canvas(self) -> np.ndarray:
+        """The tiles of the page of the view that holds the current sample."""
+        b, per = self.browser, self.layout.per_page
+        start = self.layout.page_of(b.pos) * per
+        samples = [b.predictions[i] for i in b.order[start:start + per]]
+        return grid_canvas(self.layout, samples, self.images, current=b.pos - start)
 
     def _named_html(self) -> str:
         """The suggestions for a failure and the regions each names, with rank and p."""
@@ -386,11 +516,17 @@ class DatasetApp(PageApp):
         self.scoring_lock = threading.Lock()
         first = Browser(source.predictions, FAILURE_CELLS if failures else CELLS).current
         source.scorer.prepare(source.scene(first))   # a model that cannot read it fails now
+        self.index = SceneIndex(source, self.scoring_lock)   # one for every tab
         super().__init__(self._page, host, port, require_token)
+        self.index.start()
+
+    def stop(self) -> None:
+        super().stop()
+        self.index.stop()
 
     def _page(self, client: viser.ClientHandle) -> DatasetPage:
         labeller = (None if self.labels is None else
                     Labeller(self.labels, self.source.key, f"tdu-viewer tab {client.client_id}"))
         return DatasetPage(client.gui, client.scene, self.source, self.scoring_lock,
-                           failures=self.failures, labeller=labeller, notify=red_notice(client),
-                           camera=client.camera)
+                           failures=self.failures, labeller=labeller, index=self.index,
+                           notify=red_notice(client), camera=client.camera)

@@ -60,6 +60,10 @@ class DataSource:
                      height=record.height,
                      image=load_image(record.image_path) if image is None else image)
 
+    def image(self, image_file: str) -> np.ndarray:
+        """One image of the split, decoded (the grid's tiles crop it)."""
+        return load_image(self.dataset.records[image_file].image_path)
+
     def gt_boxes(self, prediction: Prediction) -> np.ndarray:
         return self.dataset.records[prediction.image_file].gt_boxes
 
