@@ -145,7 +145,7 @@ class DatasetPage:
                 self.suggested_filter.on_update(lambda _: self._quietly(
                     self.set_category, self.suggested_filter.value))
             if labeller is not None:
-                self.label_filter = gui.add_dropdown("Label", list(LABELS),
+                self.label_filter = gui.add_dropdown("Saved label", list(LABELS),
                                                      hint="the label store's category")
                 self.label_filter.on_update(lambda _: self._quietly(
                     self.set_label, self.label_filter.value))
