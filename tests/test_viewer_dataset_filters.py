@@ -111,20 +111,27 @@ def test_an_empty_combination_of_the_new_filters_is_refused_and_the_view_stays()
     assert b.current.id == "a5"
 
 
-def test_what_needs_the_index_is_refused_until_it_is_done_and_without_one():
-    index = FakeIndex(FACTS, done=2)
+def test_a_view_of_a_part_done_index_holds_its_scenes_and_a_refresh_all():
+    index = FakeIndex(FACTS[:3] + [None] * 3, done=3)
     b = Browser(PREDS, index=index)
-    with pytest.raises(BrowseError, match=r"the top-1 filter needs every scene's scores: top-1 "
-                                          r"for 2 of 6 scenes so far"):
-        b.set_top1("wrong")
-    with pytest.raises(BrowseError, match="the suggestion filter needs"):
-        b.set_category("AE")
-    with pytest.raises(BrowseError, match="the order 'margin ascending"):
-        b.set_sort("margin ascending (most beaten first)")
-    assert (b.view.top1, b.sort, len(b.order)) == (ANY, "file order", 6)
-    index.done = 6
+    b.set_top1("wrong")                                 # a1 and a2 are known wrong so far
+    assert ids(b) == ["a1", "a2"] and b.partial == (3, 6)
+    assert b.filters == "all, top-1 wrong (in the 3 of 6 scenes scored so far)"
+    b.set_cell("TN")
+    with pytest.raises(BrowseError, match=r"no samples are TN, top-1 right \(in the 3 of 6 "
+                                          r"scenes scored so far\)"):
+        b.set_top1("right")
+    b.set_cell("all")
+    b.step(1)                                           # a2
+    b.set_top1(ANY)
+    b.set_sort("margin ascending (most beaten first)")  # the unscored come last, file order
+    assert ids(b) == ["a1", "a2", "a0", "a3", "a4", "a5"] and b.current.id == "a2"
     b.set_top1("wrong")
-    assert ids(b) == ["a1", "a2", "a3", "a5"]
+    index.facts[:], index.done = FACTS, 6
+    assert b.partial == (3, 6)                          # made before: stale until refreshed
+    b.refresh()
+    assert ids(b) == ["a1", "a2", "a5", "a3"] and b.current.id == "a2" and b.partial is None
+    assert b.filters == "all, top-1 wrong"
     plain = Browser(PREDS)
     assert plain.sorts == list(SORTS)
     with pytest.raises(BrowseError, match="does not compute"):
@@ -133,6 +140,26 @@ def test_what_needs_the_index_is_refused_until_it_is_done_and_without_one():
         plain.set_sort("margin ascending (most beaten first)")
     with pytest.raises(BrowseError, match="needs a label store"):
         plain.set_label("unlabelled")
+
+
+def test_a_page_filtering_part_way_is_refreshed_when_the_index_is_done(server, source):  # noqa: F811
+    lock = threading.Lock()
+    index = SceneIndex(source, lock)
+    index.listen(lambda: index.stopping.set() if index.done == 2 else None)
+    index.run()                                         # stops after two scenes
+    assert index.done == 2 and index.progress == f"top-1 for 2 of {index.total} scenes"
+    page = DatasetPage(server.gui, server.scene, source, lock, index=index)
+    assert "top-1 for 2 of" in page.index_line.content
+    page.order.value = "margin ascending (most beaten first)"
+    assert f"in the 2 of {index.total} scenes scored so far" in page.status.content
+    shown = page.view.prediction.id
+    index.stopping.clear()
+    index.run()                                         # the rest; the last notice refreshes
+    assert index.complete and page.browser.partial is None
+    assert "so far" not in page.status.content and page.view.prediction.id == shown
+    margins = [index.facts[i].margin for i in page.browser.order]
+    assert margins == sorted(margins)
+    page.close()
 
 
 def test_margin_puts_the_most_beaten_first_and_confidence_orders_by_max_p_1_minus_p():
@@ -301,3 +328,27 @@ def test_the_p_range_slider_filters_and_a_refused_range_springs_back(server, sou
     page.grid.value = True
     canvas = grid_canvas(page.layout, [page.browser.current], page.images, current=0)
     assert canvas.shape[:2] == page.layout.size[::-1]
+
+
+def test_a_failing_listener_does_not_stop_the_index_and_a_failing_scene_is_said(source):  # noqa: F811
+    index = SceneIndex(source, threading.Lock())
+    calls = []
+
+    def closed_tab():
+        calls.append(index.done)
+        raise RuntimeError("this tab is gone")
+
+    index.listen(closed_tab)
+    index.start()
+    index.thread.join(timeout=60)
+    assert index.complete and calls == list(range(1, index.total + 1))
+    broken = SceneIndex(source, threading.Lock())
+
+    def boom(*args):
+        raise RuntimeError("boom")
+
+    broken._facts = boom
+    broken.start()
+    broken.thread.join(timeout=60)
+    assert not broken.complete and broken.progress == (f"top-1 for 0 of {broken.total} "
+                                                       f"scenes (stopped: RuntimeError: boom)")

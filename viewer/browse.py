@@ -118,6 +118,8 @@ class Browser:
         self.kinds_of = [[g for g in kind_groups(r.info) if g != "all"] for r in predictions]
         self.kinds = tuple(sorted({k for ks in self.kinds_of for k in ks}))
         self.view, self.sort = Filters(self.cells[0]), "file order"
+        # (scored, scenes) when the view was made from an index part-way; `refresh` redoes it
+        self.partial: tuple[int, int] | None = None
         self.order = self._ordered(self.view, self.sort)
         self.pos = 0
 
@@ -141,25 +143,24 @@ class Browser:
     def count(self, cell: str) -> int:
         return sum(in_cell(r, cell, self.pair_cells) for r in self.predictions)
 
-    def _facts(self, what: str) -> list[Facts]:
-        """The index's facts of every sample; refused while it has no facts for some."""
+    def _facts(self, what: str) -> list[Facts | None]:
+        """The index's facts of every sample, None for those of scenes not scored yet."""
         if self.index is None:
             raise BrowseError(f"{what} needs every scene's scores, which this page does not "
                               f"compute")
-        if not self.index.complete:
-            raise BrowseError(f"{what} needs every scene's scores: {self.index.progress} so "
-                              f"far; try again when all are done")
         return self.index.facts
 
-    def _passes(self, i: int, f: Filters) -> bool:
+    def _passes(self, i: int, f: Filters, facts: list[Facts | None] | None) -> bool:
+        """Whether sample i passes every filter; the top-1 and suggestion filters pass only
+        samples whose scene the index has scored."""
         r = self.predictions[i]
         lo, hi = f.p_range
         if not (in_cell(r, f.cell, self.pair_cells) and (f.bin is None or self.bin_of[i] == f.bin)
                 and (f.kind == ANY or f.kind in self.kinds_of[i]) and lo <= r.p <= hi):
             return False
-        if f.top1 != ANY and self.index.facts[i].right != (f.top1 == "right"):
+        if f.top1 != ANY and (facts[i] is None or facts[i].right != (f.top1 == "right")):
             return False
-        if f.category != ANY and self.index.facts[i].category != f.category:
+        if f.category != ANY and (facts[i] is None or facts[i].category != f.category):
             return False
         label = self.labels.get(r.id)
         return f.label == ANY or label == (None if f.label == UNLABELLED else f.label)
@@ -167,20 +168,40 @@ class Browser:
     def _ordered(self, f: Filters, sort: str) -> list[int]:
         if sort not in SORTS and sort not in INDEX_SORTS:
             raise BrowseError(f"unknown order {sort!r}: use one of {', '.join(self.sorts)}")
+        facts = None
         if f.top1 != ANY:
-            self._facts("the top-1 filter")
+            facts = self._facts("the top-1 filter")
         if f.category != ANY:
-            self._facts("the suggestion filter")
-        chosen = [i for i in range(len(self.predictions)) if self._passes(i, f)]
-        if sort in INDEX_SORTS:
+            facts = self._facts("the suggestion filter")
+        chosen = [i for i in range(len(self.predictions)) if self._passes(i, f, facts)]
+        if sort in INDEX_SORTS:    # samples of scenes not scored yet come last
             facts, key = self._facts(f"the order {sort!r}"), INDEX_SORTS[sort]
-            return sorted(chosen, key=lambda i: key(facts[i]))
+            return sorted(chosen, key=lambda i: (facts[i] is None,
+                                                 0.0 if facts[i] is None else key(facts[i])))
         key = SORTS[sort]
         return chosen if key is None else sorted(chosen, key=lambda i: key(self.predictions[i]))
 
+    def _scored(self, view: Filters, sort: str) -> tuple[int, int] | None:
+        """(scenes scored, scenes) when the view reads an index that is not done, else None."""
+        uses = view.top1 != ANY or view.category != ANY or sort in INDEX_SORTS
+        index = self.index
+        if not uses or index is None or index.complete:
+            return None
+        return index.done, index.total
+
+    @staticmethod
+    def _describe(view: Filters, scored: tuple[int, int] | None) -> str:
+        return view.describe() + ("" if scored is None else
+                                  f" (in the {scored[0]} of {scored[1]} scenes scored so far)")
+
     @property
     def filters(self) -> str:
-        return self.view.describe()
+        return self._describe(self.view, self.partial)
+
+    def refresh(self) -> None:
+        """Recompute the view with the same filters (the index scored more scenes), on the
+        same sample; one that would show no sample is refused and the view stays."""
+        self._show(self.view, self.sort)
 
     @property
     def current(self) -> Prediction:
@@ -189,12 +210,13 @@ class Browser:
     def _show(self, view: Filters, sort: str) -> None:
         """Switch view, staying on the current sample when the new view holds it, else on its
         first; a view of no sample is refused (saying which filters) and the old one stays."""
+        scored = self._scored(view, sort)     # before the order: the index moves meanwhile
         order = self._ordered(view, sort)
         if not order:
-            raise BrowseError(f"no samples are {view.describe()}: set another "
+            raise BrowseError(f"no samples are {self._describe(view, scored)}: set another "
                               f"filter to {ANY!r} or 'all' first")
         here = self.order[self.pos]
-        self.view, self.sort, self.order = view, sort, order
+        self.view, self.sort, self.order, self.partial = view, sort, order, scored
         self.pos = order.index(here) if here in order else 0
 
     def set_cell(self, cell: str) -> None:

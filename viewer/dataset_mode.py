@@ -11,8 +11,15 @@ The "Calibration" folder shows the split's reliability diagram (the p of its pre
 file carries them) and a dropdown of its filled bins: a viser GUI image has no click event, so
 picking a bin there is how "a click on a bin" filters the samples; it combines (AND) with the
 "Show" cell and the "Kind" of instruction, and a combination that holds no sample is refused
-with the old filters kept. The "Scene ranking" folder lists every region of the scene by p; a click on a row selects that
-region as a click on its box does (the attention panel follows it, the blue box stays). viser
+with the old filters kept. The "Filters" folder (closed at first) adds the scene's top-1
+outcome, a failure's first suggested category, the saved label (labelling page) and a p range
+to that AND; the top-1 and suggestion filters and the margin order read the app's SceneIndex,
+which scores every scene once in the background (the Samples folder says how far it is): a view
+made part-way holds the scenes scored so far and is redone when the index is done. The "Grid"
+box shows the view's samples as tiles, a page at a time (N/P and the step buttons move pages);
+a click on a tile opens its sample. The "Scene ranking" folder lists every region of the scene
+by p; a click on a row selects that region as a click on its box does (the attention panel
+follows it, the blue box stays). viser
 ignores hotkeys while a text field has focus (typing a note never steps), so after typing a
 note press Tab (to the Save button) or click outside the field before using them.
 """
@@ -391,9 +398,15 @@ class DatasetPage:
             self.quiet = False
 
     def _index_moved(self) -> None:
-        """The app's SceneIndex scored another scene (called from its thread)."""
+        """The app's SceneIndex scored another scene (called from its thread); when it is
+        done, a view that read it part-way is recomputed to hold every scene's samples."""
         self.index_line.content = text_html(f'<span class="tdu-index">'
                                             f'{esc(self.index.progress)}</span>')
+        if self.index.complete:
+            with self.lock:    # a filter change in flight sets `partial` before this reads it
+                if self.browser.partial is not None:
+                    self._browse(self.browser.refresh)
+                    self._draw()
 
     def close(self) -> None:
         """The tab went away; the app's index stops telling it its progress."""

@@ -10,6 +10,7 @@ the p the page shows for that sample. Nothing here knows about viser.
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -20,6 +21,8 @@ from core_model.scoring.predictions import top1
 from recordings.suggest import suggest
 
 from .samples import DataSource
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -69,6 +72,7 @@ class SceneIndex:
         return text + (f" (stopped: {self.error})" if self.error else "")
 
     def start(self) -> None:
+        """Score the rest in a daemon thread (`stop` ends it after the scene it is on)."""
         self.thread = threading.Thread(target=self._run_safely, name="tdu-scene-index",
                                        daemon=True)
         self.thread.start()
@@ -99,6 +103,8 @@ class SceneIndex:
         for by_text in self.images.values():
             if self.stopping.is_set():
                 return
+            if all(self.facts[m[0]] is not None for m in by_text.values()):
+                continue
             first = preds[next(iter(by_text.values()))[0]]
             scene = self.source.scene(first)
             with self.scoring_lock:
@@ -106,6 +112,8 @@ class SceneIndex:
             for instruction, members in by_text.items():
                 if self.stopping.is_set():
                     return
+                if self.facts[members[0]] is not None:    # scored by an earlier run
+                    continue
                 with self.scoring_lock:
                     result = self.source.scorer.score(prepared, instruction)
                 for i in members:
@@ -123,5 +131,9 @@ class SceneIndex:
                      margin=margin(probs, pred.cand_idx), category=category)
 
     def _notify(self) -> None:
+        """Tell every listener; one that fails (a closed tab) is logged, the scoring goes on."""
         for fn in list(self.listeners):
-            fn()
+            try:
+                fn()
+            except Exception:
+                log.exception("a SceneIndex listener failed")
