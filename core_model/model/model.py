@@ -348,13 +348,15 @@ class TargetDependentUniter(nn.Module):
 
     def encode(self, batch: Batch, features: torch.Tensor | None = None,
                output_attentions: bool = False, only: int | None = None,
-               maps_of: torch.Tensor | None = None
+               maps_of: torch.Tensor | None = None,
+               inputs: tuple[torch.Tensor, torch.Tensor] | None = None
                ) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, ...] | None]:
         """Final hidden states [B, L, H], key mask [B, L], per-layer attention (on request).
         `only`: the last layer computes that position alone, [B, 1, H]: exact for a head that
         reads one token, and it skips most of the last layer's work. `maps_of`: the attention
-        returned is of these sequences only, [len, heads, L, L] per layer."""
-        x, key_mask = self.embed(batch, features)
+        returned is of these sequences only, [len, heads, L, L] per layer. `inputs`: `embed`'s
+        output, made by the caller (explanations take gradients with respect to it)."""
+        x, key_mask = self.embed(batch, features) if inputs is None else inputs
         layout = batch.layout
         biases = [None] * len(self.layers)
         if self.geometry_bias is not None:

@@ -17,6 +17,7 @@ from ..model.layout import SequenceLayout
 from ..model.model import TargetDependentUniter
 from ..model.tokenizer import Encoding, InstructionTokenizer
 from .calibration import margins, probabilities
+from .explain import Explanation, explain_candidates
 
 # Activations a forward may hold at once, per chunk of candidates: 300 regions (the most a
 # Scene takes) score in a few hundred MB instead of one batch of several GB.
@@ -147,9 +148,7 @@ class Scorer:
             raise ValueError(f"attention maps over [text; target; context] exist for td-uniter "
                              f"models only; this checkpoint is {self.config.architecture}")
         prepared = scene if isinstance(scene, PreparedScene) else self.prepare(scene)
-        encoding = (instruction if isinstance(instruction, Encoding)
-                    else self.tokenizer.check_readable(
-                        self.tokenizer.tokenize(instruction, self.config.max_text_len)))
+        encoding = self.encode(instruction)
         n = prepared.region_loc.shape[0]
         layout = SequenceLayout(text_len=len(encoding), num_regions=n)
         chunk = self.chunk_size(layout.length)
@@ -187,6 +186,41 @@ class Scorer:
             layout=layout,
             attention=torch.cat(full).numpy() if attention is True else None, maps=maps,
             compute_maps=compute_maps if self.config.architecture == "td-uniter" else None)
+
+    def explain(self, scene: Scene | PreparedScene, instruction: str | Encoding,
+                candidates: Collection[int] | None = None) -> Explanation:
+        """Relevance and gradient x input (core_model/scoring/explain.py) of these candidates
+        (None: every region), each chunk in one forward and one backward pass. A sibling of
+        `score`, so scoring keeps its inference-mode path."""
+        if self.config.architecture != "td-uniter":
+            raise ValueError(f"explanations read attention over [text; target; context], which "
+                             f"td-uniter models have; this checkpoint is "
+                             f"{self.config.architecture}")
+        prepared = scene if isinstance(scene, PreparedScene) else self.prepare(scene)
+        encoding = self.encode(instruction)
+        n = prepared.region_loc.shape[0]
+        wanted = list(range(n)) if candidates is None else sorted({int(k) for k in candidates})
+        if not wanted or any(not 0 <= k < n for k in wanted):
+            raise IndexError(f"explain asked for candidates {wanted}; the scene has {n}")
+        layout = SequenceLayout(text_len=len(encoding), num_regions=n)
+        if 4 * layout.length ** 2 * len(wanted) > MEMORY_BUDGET_BYTES:
+            raise ValueError(f"the relevance matrices of {len(wanted)} candidates would take "
+                             f"{4 * layout.length ** 2 * len(wanted) / 2**30:.1f} GiB; ask for "
+                             f"the candidates you need (candidates=[k, ...])")
+        # the backward keeps every layer's activations, not one layer's as a forward does
+        chunk = max(1, self.chunk_size(layout.length) // (self.config.num_layers + 1))
+        parts = [explain_candidates(self.model, encoding, prepared.regions, prepared.region_loc,
+                                    wanted[i:i + chunk]) for i in range(0, len(wanted), chunk)]
+        relevance, grad_input, logits = (torch.cat(t).numpy() for t in zip(*parts, strict=True))
+        return Explanation(instruction=encoding.text, encoding=encoding, layout=layout,
+                           head_token=self.model.head_token(layout), candidates=wanted,
+                           relevance=relevance, grad_input=grad_input, logits=logits)
+
+    def encode(self, instruction: str | Encoding) -> Encoding:
+        """The instruction as the model reads it: tokenized, truncated, checked readable."""
+        return (instruction if isinstance(instruction, Encoding)
+                else self.tokenizer.check_readable(
+                    self.tokenizer.tokenize(instruction, self.config.max_text_len)))
 
     def _forward(self, prepared: PreparedScene, encoding: Encoding, candidates,
                  attention: bool, maps_of: torch.Tensor | None = None):
