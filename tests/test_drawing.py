@@ -2,8 +2,10 @@
 
 import cv2
 import numpy as np
+import pytest
 
 from drawing.boxes import draw_boxes, draw_sample, tint_regions
+from drawing.curves import SERIES, line_chart
 from drawing.heatmap import heatmap
 from drawing.legend import LEGEND_WIDTH, attention_legend
 from drawing.palette import BLUE, GREEN, SUGGESTED, colours
@@ -79,3 +81,15 @@ def test_a_hidden_attention_legend_is_blank_and_as_wide():
     shown, hidden = attention_legend(600), attention_legend(600, shown=False)
     assert shown.shape == hidden.shape and shown.shape[1] == LEGEND_WIDTH
     assert (hidden == 255).all() and not (shown == 255).all()
+
+
+def test_line_chart_draws_every_curve_in_its_colour_and_refuses_ragged_curves():
+    img = line_chart({"falls": np.array([1.0, 0.5, 0.0]), "flat": np.array([0.5, 0.5, 0.5])})
+    assert img.shape == (360, 480, 3) and img.dtype == np.uint8
+    for colour in SERIES[:2]:
+        assert (img == colour).all(-1).sum() > 100
+    assert not (img == SERIES[2]).all(-1).any()
+    with pytest.raises(ValueError, match="one length"):
+        line_chart({"a": np.zeros(3), "b": np.zeros(4)})
+    with pytest.raises(ValueError, match="finite"):
+        line_chart({"a": np.array([0.0, np.nan])})
