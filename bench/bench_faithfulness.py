@@ -44,16 +44,12 @@ from core_model.scoring.scorer import Scorer
 from drawing.curves import line_chart
 from recordings.source import open_split
 
+sys.path.insert(0, str(Path(__file__).parent))
+from bench_scorer import cpu_name  # noqa: E402
+
 METHODS = ("last-layer attention", "mean attention", "rollout", "relevance", "gradient x input",
            "occlusion", "random")
 CURVES = (("words", False), ("words", True), ("regions", False), ("regions", True))
-
-
-def cpu_name() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown CPU"
 
 
 def method_scores(scorer: Scorer, scene, text: str, candidate: int, word_mode: str,

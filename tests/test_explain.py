@@ -105,6 +105,7 @@ def test_batched_relevance_equals_one_candidate_at_a_time(toy_scorer, test_scene
     scene, text, _ = test_scenes[0]
     together = toy_scorer.explain(scene, text)
     assert together.relevance.shape == (REGIONS, together.layout.length, together.layout.length)
+    assert together.labels == toy_scorer.score(scene, text).labels
     assert together.labels[together.head_token] == "[TARGET]"
     for k in range(REGIONS):
         alone = toy_scorer.explain(scene, text, candidates=[k])

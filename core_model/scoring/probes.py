@@ -171,7 +171,10 @@ def occlude_regions(scorer: Scorer, scene: Scene | PreparedScene, instruction: s
 
 
 def _start(scorer: Scorer, scene: Scene | PreparedScene, instruction: str | Encoding,
-           selected: int | None, candidates: Collection[int] | None):
+           selected: int | None, candidates: Collection[int] | None
+           ) -> tuple[PreparedScene, Encoding, np.ndarray, int, int, set[int] | None]:
+    """The prepared scene, the encoding, the unedited p [N], the selected and the top
+    candidate, and the candidates to score (None: all)."""
     prepared = scene if isinstance(scene, PreparedScene) else scorer.prepare(scene)
     result = scorer.score(prepared, instruction)
     n = len(result.probs)
