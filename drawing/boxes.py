@@ -4,49 +4,116 @@ boxes."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import cv2
 import numpy as np
 
+from .labels import Rect, place_labels
 from .palette import BLUE, GREEN, INFERNO, SUGGESTED, colours
-from .text import tag
+from .text import tag, tag_at, tag_size
 
 WHITE = (255, 255, 255)
+NOTE = (255, 228, 120)       # the banner that says what the boxes do not show
+
+
+def halo(colour: tuple[int, ...]) -> tuple[int, int, int]:
+    """The line drawn either side of an outline: dark round bright colours, light round dark
+    ones, so a low-p (dark purple) box shows on a dark background too."""
+    return (0, 0, 0) if sum(colour) > 330 else (235, 235, 235)
+
+
+def outline(img: np.ndarray, box: np.ndarray, colour: tuple[int, ...], width: int) -> None:
+    """A box outlined in `colour` with a 1 px contrasting halo on each side."""
+    x1, y1, x2, y2 = (int(round(v)) for v in box)
+    cv2.rectangle(img, (x1, y1), (x2, y2), halo(colour), width + 2)
+    cv2.rectangle(img, (x1, y1), (x2, y2), colour, width)
+
+
+def scales(shape: tuple[int, ...]) -> tuple[int, float]:
+    """(outline width, font scale) for an image: both grow with it (800 px: 2 px, 0.45)."""
+    s = max(shape[:2]) / 800
+    return max(1, round(2 * s)), 0.45 * s
+
+
+def drawn(probs: np.ndarray | None, n: int, *, threshold: float, hide_below: bool,
+          selected: int | None, skip: int | None, grouped: Mapping[int, int] | None
+          ) -> list[int]:
+    """The boxes draw_boxes outlines, lowest p first (so the best ends on top)."""
+    order = range(n) if probs is None else np.argsort(probs, kind="stable")
+    keep = [int(k) for k in order if k != skip and (grouped is None or k in grouped)]
+    if probs is not None and hide_below:
+        keep = [k for k in keep if probs[k] >= threshold]
+    if selected is not None and selected != skip and selected not in keep:
+        keep.append(selected)
+    return keep
+
+
+def note_rect(shape: tuple[int, ...], note: str) -> Rect:
+    """Where the banner goes: centred along the top edge."""
+    w, h = tag_size(note, scales(shape)[1])
+    x = max((shape[1] - w) // 2, 0)
+    return x, 0, x + w, h
+
+
+def box_tags(boxes: np.ndarray, probs: np.ndarray | None, shape: tuple[int, ...], *,
+             threshold: float = 0.0, hide_below: bool = False, best: int | None = None,
+             selected: int | None = None, skip: int | None = None,
+             grouped: Mapping[int, int] | None = None, note: str | None = None
+             ) -> dict[int, tuple[str, Rect]]:
+    """Box k -> (tag text, rectangle) for the tags draw_boxes draws: the best and the selected
+    box first, then the others at or above `threshold` by falling p, each where it hides no
+    tag placed before it (labels.place_labels); a box with no free spot stays untagged.
+    `grouped` (head box -> boxes merged into it) adds "+n" to a head's tag."""
+    if probs is None:
+        return {}
+    visible = drawn(probs, len(boxes), threshold=threshold, hide_below=hide_below,
+                    selected=selected, skip=skip, grouped=grouped)
+    first = [k for k in (best, selected) if k is not None and k in visible]
+    rest = [k for k in reversed(visible) if probs[k] >= threshold and k not in first]
+    order = list(dict.fromkeys(first + rest))
+    font = scales(shape)[1]
+    texts = {k: f"{'BEST ' if k == best else ''}r{k} {float(probs[k]):.3f}"
+             + (f" +{grouped[k]}" if grouped and grouped.get(k) else "") for k in order}
+    reserved = [note_rect(shape, note)] if note else []
+    rects = place_labels(boxes, {k: tag_size(t, font) for k, t in texts.items()}, order,
+                         shape[:2], reserved)
+    return {k: (texts[k], rect) for k, rect in rects.items()}
 
 
 def draw_boxes(image: np.ndarray, boxes: np.ndarray, probs: np.ndarray | None, *,
                threshold: float = 0.0, hide_below: bool = False, best: int | None = None,
-               selected: int | None = None, skip: int | None = None) -> np.ndarray:
-    """Boxes outlined in viridis(p) with 'r<k> p' tags; below `threshold` they are dimmed (or
-    hidden), the best one is thicker and tagged BEST, the selected one ringed; `skip` is left
-    for the caller to draw its own way."""
+               selected: int | None = None, skip: int | None = None,
+               grouped: Mapping[int, int] | None = None, note: str | None = None
+               ) -> np.ndarray:
+    """Boxes outlined in viridis(p) inside a contrasting halo, tagged 'r<k> p' where a tag
+    hides no other (box_tags); below `threshold` they are dimmed and untagged (or hidden),
+    the best one is thicker and tagged BEST, the selected one ringed; `skip` is left for the
+    caller to draw its own way; `grouped` draws only those head boxes; `note` is a banner
+    along the top edge."""
     out = image.copy()
-    s = max(image.shape[:2]) / 800
-    thick, font = max(1, round(2 * s)), 0.45 * s
-    order = range(len(boxes)) if probs is None else np.argsort(probs, kind="stable")
-    order = [int(k) for k in order if k != skip]
+    thick, font = scales(image.shape)
     if selected is not None:      # a white ring outside the box; tags are drawn over it
         x1, y1, x2, y2 = (int(round(v)) for v in boxes[selected])
         pad = thick * 2
         cv2.rectangle(out, (x1 - pad, y1 - pad), (x2 + pad, y2 + pad), (0, 0, 0), thick * 3)
         cv2.rectangle(out, (x1 - pad, y1 - pad), (x2 + pad, y2 + pad), WHITE, thick)
-    for k in order:
-        x1, y1, x2, y2 = (int(round(v)) for v in boxes[k])
+    for k in drawn(probs, len(boxes), threshold=threshold, hide_below=hide_below,
+                   selected=selected, skip=skip, grouped=grouped):
         if probs is None:
-            cv2.rectangle(out, (x1, y1), (x2, y2), (200, 200, 200), thick)
+            outline(out, boxes[k], (200, 200, 200), thick)
             continue
-        p = float(probs[k])
-        colour = tuple(int(c) for c in colours([p])[0])
-        below = p < threshold
-        if below and hide_below and k != selected:
-            continue
-        if below:
-            dim = tuple(int(0.4 * c + 0.6 * 128) for c in colour)
-            cv2.rectangle(out, (x1, y1), (x2, y2), dim, 1)
-            continue
-        width = thick * 2 if k == best else thick
-        cv2.rectangle(out, (x1, y1), (x2, y2), (0, 0, 0), width + 2)
-        cv2.rectangle(out, (x1, y1), (x2, y2), colour, width)
-        tag(out, f"{'BEST ' if k == best else ''}r{k} {p:.3f}", (x1, y1), colour, font)
+        colour = tuple(int(c) for c in colours([float(probs[k])])[0])
+        if probs[k] < threshold:
+            outline(out, boxes[k], tuple(int(0.4 * c + 0.6 * 128) for c in colour), 1)
+        else:
+            outline(out, boxes[k], colour, thick * 2 if k == best else thick)
+    for k, (text, rect) in box_tags(boxes, probs, image.shape, threshold=threshold,
+                                    hide_below=hide_below, best=best, selected=selected,
+                                    skip=skip, grouped=grouped, note=note).items():
+        tag_at(out, text, rect, tuple(int(c) for c in colours([float(probs[k])])[0]), font)
+    if note:
+        tag_at(out, note, note_rect(image.shape, note), NOTE, font, ink=(0, 0, 0))
     return out
 
 

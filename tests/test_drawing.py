@@ -3,8 +3,9 @@
 import cv2
 import numpy as np
 
-from drawing.boxes import draw_boxes, draw_sample, tint_regions
+from drawing.boxes import NOTE, box_tags, draw_boxes, draw_sample, note_rect, tint_regions
 from drawing.heatmap import heatmap
+from drawing.labels import overlaps, place_labels
 from drawing.legend import LEGEND_WIDTH, attention_legend
 from drawing.palette import BLUE, GREEN, SUGGESTED, colours
 from drawing.text import ascii_text, tag
@@ -79,3 +80,61 @@ def test_a_hidden_attention_legend_is_blank_and_as_wide():
     shown, hidden = attention_legend(600), attention_legend(600, shown=False)
     assert shown.shape == hidden.shape and shown.shape[1] == LEGEND_WIDTH
     assert (hidden == 255).all() and not (shown == 255).all()
+
+
+def test_tags_take_the_first_free_spot_and_never_cover_one_another():
+    boxes = np.array([[10, 40, 60, 90], [12, 42, 62, 92], [14, 44, 64, 94], [15, 45, 65, 95],
+                      [16, 46, 66, 96], [17, 47, 67, 97]], np.float64)
+    sizes = {k: (30, 10) for k in range(6)}
+    placed = place_labels(boxes, sizes, [3, 0, 1, 2, 4, 5], (200, 200))
+    assert placed[3] == (15, 45, 45, 55)               # inside the top edge, first in order
+    assert placed[0] == (10, 30, 40, 40)               # above: inside is taken
+    rects = list(placed.values())
+    assert not any(overlaps(a, b) for i, a in enumerate(rects) for b in rects[i + 1:])
+    crowded = place_labels(boxes, sizes, range(6), (100, 100), reserved=[(0, 0, 100, 100)])
+    assert crowded == {}                                # no free spot: left untagged
+
+
+def test_a_tag_at_the_image_edge_is_shifted_inside():
+    placed = place_labels(np.array([[90, 0, 100, 10]]), {0: (30, 10)}, [0], (50, 100))
+    x1, y1, x2, y2 = placed[0]
+    assert x2 <= 100 and y1 >= 0
+
+
+def test_draw_boxes_draws_the_tags_where_box_tags_places_them():
+    img = np.zeros((300, 300, 3), np.uint8)
+    boxes = np.array([[20, 40, 200, 200], [24, 44, 204, 204], [100, 100, 280, 280]], np.float64)
+    probs = np.array([0.9, 0.95, 0.1])
+    tags = box_tags(boxes, probs, img.shape, threshold=0.5, best=1, selected=0)
+    assert set(tags) == {0, 1}                     # the low-p box gets no tag
+    assert tags[1][0].startswith("BEST r1")
+    out = draw_boxes(img, boxes, probs, threshold=0.5, best=1, selected=0)
+    for k, (_, (x1, y1, x2, y2)) in tags.items():
+        assert np.array_equal(out[y2 - 1, x2 - 1], colours([probs[k]])[0])
+
+
+def test_low_p_outlines_show_on_black_and_on_white():
+    boxes = np.array([[20, 20, 80, 80]], np.float64)
+    for background in (0, 255):
+        img = np.full((100, 100, 3), background, np.uint8)
+        edge = draw_boxes(img, boxes, np.array([0.02]), threshold=0.5)[50, 17:24].astype(int)
+        assert np.abs(edge - background).sum(axis=1).max() > 300, edge
+
+
+def test_tints_of_overlapping_boxes_do_not_add_up():
+    img = np.full((100, 100, 3), 200, np.uint8)
+    out = tint_regions(img, np.array([[0, 0, 60, 60], [30, 30, 90, 90]]), np.array([1.0, 1.0]))
+    assert np.array_equal(out[45, 45], out[10, 10])     # overlap == one box at that weight
+    assert np.array_equal(out[45, 45], out[80, 80])
+
+
+def test_a_note_is_drawn_along_the_top_and_tags_keep_clear_of_it():
+    img = np.zeros((200, 300, 3), np.uint8)
+    boxes = np.array([[100, 0, 200, 100]], np.float64)
+    note = "no box above p 0.5"
+    rect = note_rect(img.shape, note)
+    tags = box_tags(boxes, np.array([0.3]), img.shape, threshold=0.5, best=0, selected=0,
+                    note=note)
+    assert not overlaps(tags[0][1], rect)
+    out = draw_boxes(img, boxes, np.array([0.3]), threshold=0.5, best=0, selected=0, note=note)
+    assert np.array_equal(out[rect[1] + 1, rect[0] + 1], NOTE)
