@@ -24,9 +24,9 @@ from core_model.model.tokenizer import TokenizerError
 from core_model.runtime.threads import idle_cores
 
 from .access import ConnectionGuard, new_token
-from .regions import propose_regions
+from .regions import DEFAULT_EXAMPLES, propose_regions
 from .scheduler import ScoringQueue
-from .state import Session
+from .state import SAME_OBJECT_IOU, Session, nothing_above
 from .views import CandidateTable, InstructionBox, esc, page_frame, text_html
 
 DEBOUNCE_S = 0.15              # viser sends every keystroke; score once typing pauses
@@ -103,8 +103,12 @@ class InteractivePage:
             self.threshold = gui.add_slider("Threshold", 0.0, 1.0, 0.01,
                                             self.session.options.threshold)
             self.hide = gui.add_checkbox("Hide below threshold", False)
-            self.threshold.on_update(lambda _: self._options_changed())
-            self.hide.on_update(lambda _: self._options_changed())
+            self.per_object = gui.add_checkbox(
+                "One box per object", False,
+                hint=f"proposals overlapping by IoU >= {SAME_OBJECT_IOU:g} are one object, "
+                f"drawn and listed as its best box")
+            for control in (self.threshold, self.hide, self.per_object):
+                control.on_update(lambda _: self._options_changed())
         self.table = CandidateTable(gui, self.pick)
         with gui.add_folder("Image"):
             self.upload = gui.add_upload_button("Upload image", mime_type="image/*",
@@ -144,6 +148,7 @@ class InteractivePage:
                 self.attention.set_words(result.encoding)
                 self.instruction.show(result.encoding)
             except TokenizerError as exc:
+                self.attention.set_words(None)
                 self.instruction.show(None, error=str(exc))
             self.redraw()
             self.last_ms = 1000 * (time.perf_counter() - t0)
@@ -163,7 +168,8 @@ class InteractivePage:
         with self.lock:
             self.session.options.threshold = float(self.threshold.value)
             self.session.options.hide_below = bool(self.hide.value)
-            self.image.show(self.session.canvas())
+            self.session.options.per_object = bool(self.per_object.value)
+            self.redraw()
 
     def _attention_changed(self) -> None:
         with self.lock:
@@ -175,11 +181,12 @@ class InteractivePage:
             try:
                 image = image_from_upload(name, data)
                 self.session.load(Scene(boxes=propose_regions(image), image=image), name,
-                                  self.session.loaded.examples)
+                                  DEFAULT_EXAMPLES)
             except (SceneError, BoxError) as exc:
                 self.upload_status.content = text_html(f"<b>Upload refused:</b> {esc(exc)}")
                 self.notify("Upload refused", str(exc))
                 return False
+            self.instruction.set_examples(DEFAULT_EXAMPLES)
             self.upload_status.content = text_html(
                 f"Showing <b>{esc(name)}</b> ({image.shape[1]} x {image.shape[0]}), "
                 f"{len(self.session.loaded.scene)} proposed regions.")
@@ -209,7 +216,7 @@ class InteractivePage:
     def redraw(self) -> None:
         s = self.session
         self.image.show(s.canvas())
-        self.table.show(s.result, len(s.loaded.scene), s.selected)
+        self.table.show(s.result, len(s.loaded.scene), s.selected, groups=s.groups())
         self.attention.show(s.result, s.selected)
         self._show_status()
 
@@ -218,7 +225,9 @@ class InteractivePage:
         line = f"<b>{esc(ld.name)}</b>: {len(ld.scene)} regions"
         if s.result is not None:
             best = s.result.best
-            line += f"; best <b>region {best}</b> p={s.result.probs[best]:.4f}"
+            none = nothing_above(s.result, s.options.threshold)
+            line += (f'; <b class="tdu-none">{esc(none)}</b>' if none
+                     else f"; best <b>region {best}</b> p={s.result.probs[best]:.4f}")
             if s.selected != best:
                 line += (f"; selected <b>region {s.selected}</b> "
                          f"p={s.result.probs[s.selected]:.4f}")

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from core_model import PreparedScene, Scene, Scorer, ScoreResult
+from core_model.data.boxes import iou_matrix
 from core_model.scoring.attention import Head, Layer, select
 from drawing.boxes import draw_boxes, tint_regions
 from drawing.legend import attention_legend, compose, legend
@@ -26,6 +27,7 @@ class ViewOptions:
     layer: Layer = "mean"
     head: Head = "mean"
     word: int | None = None         # sequence position of the picked word piece
+    per_object: bool = False        # one box per object: overlapping proposals grouped
 
 
 @dataclass
@@ -55,6 +57,37 @@ def attention_views(result: ScoreResult, candidate: int, options: ViewOptions) -
     return AttentionViews(matrix=matrix, target_words=matrix[layout.target, layout.text],
                           word_regions=None if options.word is None
                           else matrix[options.word, layout.context])
+
+
+SAME_OBJECT_IOU = 0.5
+
+
+def object_groups(boxes: np.ndarray, ranked: list[int], iou: float = SAME_OBJECT_IOU
+                  ) -> dict[int, list[int]]:
+    """Proposals of one object, greedily down the ranking (ScoreResult.ranked): the best box
+    not yet taken heads a group of every untaken box overlapping it by IoU >= `iou`. Head ->
+    its members (head first, then by rank), heads in rank order."""
+    if not 0 < iou <= 1:
+        raise ValueError(f"IoU threshold must be in (0, 1], got {iou}")
+    overlap = iou_matrix(boxes, boxes) >= iou
+    free = np.ones(len(boxes), bool)
+    groups: dict[int, list[int]] = {}
+    if sorted(ranked) != list(range(len(boxes))):
+        raise ValueError(f"the ranking must name each of the {len(boxes)} boxes once")
+    for k in ranked:
+        if free[k]:
+            members = [j for j in ranked if free[j] and overlap[k, j]]
+            free[members] = False
+            groups[k] = members
+    return groups
+
+
+def nothing_above(result: ScoreResult, threshold: float) -> str | None:
+    """What to say when no region reaches the threshold (None when one does)."""
+    best = result.best
+    if result.probs[best] >= threshold:
+        return None
+    return f"no box above p {threshold:g}: the best is r{best} at {result.probs[best]:.3f}"
 
 
 def candidate_at(boxes: np.ndarray, x: float, y: float) -> int | None:
@@ -127,6 +160,12 @@ class Session:
             self.pick(k)
         return k
 
+    def groups(self) -> dict[int, list[int]] | None:
+        """The per-object groups (object_groups) when that mode is on and there are scores."""
+        if not self.options.per_object or self.result is None:
+            return None
+        return object_groups(self.loaded.scene.boxes, self.result.ranked())
+
     def canvas(self) -> np.ndarray:
         """The picture: boxes coloured by p, tinted by the picked word's attention, legends."""
         ld, opts = self.loaded, self.options
@@ -136,9 +175,14 @@ class Session:
             weights = attention_views(self.result, self.selected, opts).word_regions
             picture = tint_regions(picture, ld.boxes, weights)
         probs = None if self.result is None else self.result.probs
+        groups = self.groups()
         drawn = draw_boxes(picture, ld.boxes, probs, threshold=opts.threshold,
                            hide_below=opts.hide_below,
                            best=None if probs is None else self.result.best,
-                           selected=self.selected)
+                           selected=self.selected,
+                           grouped=None if groups is None
+                           else {k: len(m) - 1 for k, m in groups.items()},
+                           note=None if probs is None
+                           else nothing_above(self.result, opts.threshold))
         return compose(drawn, legend(ld.display.height, "p(target)", marker=opts.threshold),
                        attention_legend(ld.display.height, shown=weights is not None))

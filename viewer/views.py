@@ -22,6 +22,7 @@ from .state import ViewOptions, attention_views
 IMAGE_HEIGHT = 3.0   # world units of the image mesh; its width follows the aspect ratio
 LAYERS_MEAN, LAYERS_ROLLOUT, HEADS_MEAN, NO_WORD = "mean over layers", "rollout", \
     "mean over heads", "(none)"
+PICK_EXAMPLE = "(pick an example)"
 BLANK = np.full((8, 8, 3), 255, np.uint8)
 
 
@@ -91,21 +92,28 @@ class CandidateTable:
         self.order: list[int] = []
 
     def show(self, result: ScoreResult | None, num_regions: int, selected: int | None,
-             marks: Mapping[int, str] | None = None) -> None:
-        """Rank the rows; `marks` adds a note to some regions' rows (" · AE"). Only what
-        changed is sent, so redrawing after a click stays cheap."""
-        if len(self.rows) != num_regions:
+             marks: Mapping[int, str] | None = None,
+             groups: Mapping[int, list[int]] | None = None) -> None:
+        """Rank the rows; `marks` adds a note to some regions' rows (" · AE"); `groups` (head
+        -> members, state.object_groups) shows one row per group, its head's, noting how many
+        proposals it stands for (" · +3"). Only what changed is sent, so redrawing after a
+        click stays cheap."""
+        if groups is not None:
+            self.order = list(groups)
+        else:
+            self.order = result.ranked() if result is not None else list(range(num_regions))
+        if len(self.rows) != len(self.order):
             for row in self.rows:
                 row.remove()
             with self.folder:
-                self.rows = [self._row(i) for i in range(num_regions)]
-        self.order = result.ranked() if result is not None else list(range(num_regions))
+                self.rows = [self._row(i) for i in range(len(self.order))]
         marks = marks or {}
         for rank, (row, k) in enumerate(zip(self.rows, self.order, strict=True)):
             p = "-" if result is None else f"{result.probs[k]:.4f}"
             mark = f" · {marks[k]}" if k in marks else ""
-            label = f"{rank + 1}. region {k} · p={p}{mark}"
-            colour = "pink" if k == selected else "gray"
+            more = len(groups[k]) - 1 if groups is not None else 0
+            label = f"{rank + 1}. region {k} · p={p}{mark}" + (f" · +{more}" if more else "")
+            colour = "pink" if k == selected or (more and selected in groups[k]) else "gray"
             if row.label != label:
                 row.label = label
             if row.color != colour:
@@ -122,15 +130,22 @@ class InstructionBox:
     with split words and [UNK] marked (the paper's OOV errors)."""
 
     def __init__(self, gui: viser.GuiApi, examples: list[str], on_text: Callable[[str], None]):
-        self.examples = gui.add_dropdown("Examples", ["(pick an example)"] + examples)
+        self.choices = list(examples)
+        self.examples = gui.add_dropdown("Examples", [PICK_EXAMPLE] + self.choices)
         self.text = gui.add_text("Instruction", examples[0] if examples else "")
         self.pieces = gui.add_html("")
         self.text.on_update(lambda _: on_text(self.text.value))
 
         @self.examples.on_update
         def _(_) -> None:
-            if self.examples.value in examples:
+            if self.examples.value in self.choices:
                 self.text.value = self.examples.value   # fires text.on_update: rescore
+
+    def set_examples(self, examples: list[str]) -> None:
+        """Offer the examples of a newly loaded scene; the instruction text stays."""
+        self.choices = list(examples)
+        self.examples.options = [PICK_EXAMPLE] + self.choices
+        self.examples.value = PICK_EXAMPLE
 
     def show(self, encoding: Encoding | None, error: str | None = None) -> None:
         self.pieces.content = error_html(error) if error else pieces_html(encoding)
@@ -168,17 +183,34 @@ def error_html(message: str) -> str:
             f'{esc(message)}</div>')
 
 
-def bars_html(labels: list[str], values: np.ndarray, css: str, title: str) -> str:
-    """Labelled horizontal bars with the number printed (4 decimals), widths scaled to max."""
-    top = float(np.max(values)) if len(values) and np.max(values) > 0 else 1.0
+TOP_BARS = 10
+
+
+def bars_html(labels: list[str], values: np.ndarray, css: str, title: str,
+              top: int | None = None) -> str:
+    """Labelled horizontal bars with the number printed (4 decimals), widths scaled to max;
+    `top` k: only the k largest, largest first, and a line saying how many more there are."""
+    values = np.asarray(values, dtype=np.float64)
+    if len(labels) != len(values):
+        raise ValueError(f"{len(labels)} labels for {len(values)} values")
+    order = list(range(len(values)))
+    more = ""
+    if top is not None:
+        order = [int(i) for i in np.argsort(-values, kind="stable")]
+        if len(order) > top:
+            more = (f'<div class="{css}-more" style="color:#666">&hellip; '
+                    f'{len(order) - top} more</div>')
+            order = order[:top]
+    peak = float(np.max(values)) if len(values) and np.max(values) > 0 else 1.0
     rows = "".join(
-        f'<tr><td style="white-space:nowrap;padding-right:4px">{esc(lab)}</td><td style="width:100%"><div style="background:#5a7;height:9px;'
-        f'width:{100 * float(v) / top:.1f}%"></div></td><td class="v" style="font-family:'
-        f'monospace;padding-left:4px">{float(v):.4f}</td></tr>'
-        for lab, v in zip(labels, values, strict=True))
+        f'<tr><td style="white-space:nowrap;padding-right:4px">{esc(labels[i])}</td>'
+        f'<td style="width:100%"><div style="background:#5a7;height:9px;'
+        f'width:{100 * values[i] / peak:.1f}%"></div></td><td class="v" style="font-family:'
+        f'monospace;padding-left:4px">{values[i]:.4f}</td></tr>'
+        for i in order)
     return (f'<div style="font-size:0.8em"><div style="margin:2px 0">{title}</div>'
             f'<table class="{css}" style="width:100%;border-collapse:collapse">{rows}</table>'
-            f'</div>')
+            f'{more}</div>')
 
 
 class AttentionPanel:
@@ -211,16 +243,22 @@ class AttentionPanel:
         if not self.quiet:
             on_change()
 
-    def set_words(self, encoding: Encoding) -> None:
-        """Word choices for a new instruction; keeps the pick when that piece is still there."""
-        options = [NO_WORD] + [f"{i}: {p}" for i, p in enumerate(encoding.pieces)]
+    def set_words(self, encoding: Encoding | None) -> None:
+        """Word choices for a new instruction (None: it has none). Keeps the pick only while
+        the view options still hold it and that piece is still there, so the dropdown never
+        shows a word that tints nothing (after an upload Session.load drops the pick)."""
+        options = [NO_WORD] + ([] if encoding is None
+                               else [f"{i}: {p}" for i, p in enumerate(encoding.pieces)])
         current = self.word.value
+        keep = self.options.word is not None and current in options
         self.quiet = True
         try:
             self.word.options = options
-            self.word.value = current if current in options else NO_WORD
+            self.word.value = current if keep else NO_WORD
         finally:
             self.quiet = False
+        if not keep:
+            self.options.word = None
 
     def show(self, result: ScoreResult | None, candidate: int | None) -> None:
         if result is None or candidate is None:
@@ -244,8 +282,8 @@ class AttentionPanel:
         else:
             w = self.options.word
             self.word_regions.content = bars_html(
-                labels[layout.context], views.word_regions,
-                "tdu-w2r", f"{esc(pieces[w])} (piece {w}) &rarr; regions")
+                labels[layout.context], views.word_regions, "tdu-w2r",
+                f"{esc(pieces[w])} (piece {w}) &rarr; regions, largest first", top=TOP_BARS)
         self.matrix.image = heatmap(views.matrix, labels, labels,
                                     blocks=(layout.target, layout.context.start),
                                     highlight=layout.region(candidate))
