@@ -109,7 +109,7 @@ def test_draw_boxes_draws_the_tags_where_box_tags_places_them():
     assert set(tags) == {0, 1}                     # the low-p box gets no tag
     assert tags[1][0].startswith("BEST r1")
     out = draw_boxes(img, boxes, probs, threshold=0.5, best=1, selected=0)
-    for k, (_, (x1, y1, x2, y2)) in tags.items():
+    for k, (_, (_, _, x2, y2)) in tags.items():
         assert np.array_equal(out[y2 - 1, x2 - 1], colours([probs[k]])[0])
 
 

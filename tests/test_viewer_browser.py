@@ -11,6 +11,7 @@ import pytest
 from core_model import InstructionTokenizer, Scorer
 from viewer.app import StartScene, ViewerApp
 from viewer.state import ViewOptions, attention_views
+from viewer.views import TOP_BARS
 
 from .test_viewer import real_scene, spread_demo_model
 
@@ -127,8 +128,8 @@ def test_page_agrees_with_the_scorer(browser, app, scorer, tmp_path):
     word = 4
     choose(page, "Word", f"{word}: {second.encoding.pieces[word]}")
     want = attention_views(second, k, ViewOptions(layer=1, head=2, word=word))
-    assert wait_for(lambda: bars_show(page, "tdu-w2r", want.word_regions)), \
-        bar_values(page, "tdu-w2r")
+    largest = np.sort(want.word_regions)[::-1][:TOP_BARS]          # word -> regions: top k
+    assert wait_for(lambda: bars_show(page, "tdu-w2r", largest)), bar_values(page, "tdu-w2r")
     assert bars_show(page, "tdu-r2w", want.target_words)
     choose(page, "Layer", "rollout")
     want = attention_views(second, k, ViewOptions(layer="rollout", head=2, word=word))

@@ -223,8 +223,8 @@ class AttentionPanel:
         self.layer = gui.add_dropdown("Layer", [LAYERS_MEAN, LAYERS_ROLLOUT]
                                       + [f"layer {i}" for i in range(num_layers)])
         self.head = gui.add_dropdown("Head", [HEADS_MEAN] + [f"head {i}" for i in range(num_heads)])
-        self.word = gui.add_dropdown("Word", [NO_WORD],
-                                     hint="tint the boxes by how much this piece attends to them")
+        # no hint: viser shows it as a tooltip above the dropdown, over Head
+        self.word = gui.add_dropdown("Word", [NO_WORD])
         self.caption = gui.add_html("")
         self.matrix = gui.add_image(BLANK, label="attention matrix: rows attend to columns, "
                                     "colour scaled to its max", format="png")
@@ -277,8 +277,9 @@ class AttentionPanel:
             [f"{i}: {p}" for i, p in enumerate(pieces)], views.target_words, "tdu-r2w",
             f"region {candidate} ([TARGET]) &rarr; word pieces")
         if views.word_regions is None:
-            self.word_regions.content = ('<div style="font-size:0.8em;color:#666">Pick a word '
-                                         'to see word &rarr; regions.</div>')
+            self.word_regions.content = ('<div style="font-size:0.8em;color:#666">Pick a Word '
+                                         'to tint the boxes by how much it attends to them '
+                                         'and see word &rarr; regions.</div>')
         else:
             w = self.options.word
             self.word_regions.content = bars_html(
