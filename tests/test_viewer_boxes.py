@@ -69,6 +69,10 @@ def test_per_object_mode_draws_and_lists_one_box_per_group(bundled):
                         selected=head, grouped={k: len(m) - 1 for k, m in groups.items()})
         assert set(tags) <= set(groups)                # members of a group are not drawn
         assert tags[head][0].endswith(f" +{len(groups[head]) - 1}")
+        member = groups[head][-1]                       # a click inside a member hits its head
+        x1, y1, x2, y2 = ld.boxes[member]
+        assert bundled.pick_at((x1 + x2) / 2, (y1 + y2) / 2) in groups
+        bundled.pick(None)
     finally:
         bundled.options.per_object = False
 

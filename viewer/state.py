@@ -153,9 +153,12 @@ class Session:
         self.picked = k
 
     def pick_at(self, x: float, y: float) -> int | None:
-        """Select the candidate under canvas pixel (x, y); a miss keeps the selection."""
+        """Select the drawn candidate under canvas pixel (x, y); a miss keeps the selection."""
         point = self.loaded.display.to_image(x, y)
-        k = None if point is None else candidate_at(self.loaded.scene.boxes, *point)
+        groups = self.groups()                   # per object: only the drawn boxes are hit
+        shown = list(range(len(self.loaded.scene))) if groups is None else list(groups)
+        hit = None if point is None else candidate_at(self.loaded.scene.boxes[shown], *point)
+        k = None if hit is None else shown[hit]
         if k is not None:
             self.pick(k)
         return k
