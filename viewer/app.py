@@ -103,10 +103,11 @@ class InteractivePage:
             self.threshold = gui.add_slider("Threshold", 0.0, 1.0, 0.01,
                                             self.session.options.threshold)
             self.hide = gui.add_checkbox("Hide below threshold", False)
-            self.per_object = gui.add_checkbox(
-                "One box per object", False,
-                hint=f"proposals overlapping by IoU >= {SAME_OBJECT_IOU:g} are one object, "
-                f"drawn and listed as its best box")
+            # no hint: its tooltip would stay over the slider above after a click
+            self.per_object = gui.add_checkbox("One box per object", False)
+            gui.add_html(text_html(f'<span style="color:#666">one object: proposals '
+                                   f'overlapping by IoU &ge; {SAME_OBJECT_IOU:g}, shown as '
+                                   f'its best box (+n)</span>'))
             for control in (self.threshold, self.hide, self.per_object):
                 control.on_update(lambda _: self._options_changed())
         self.table = CandidateTable(gui, self.pick)
@@ -169,7 +170,7 @@ class InteractivePage:
             self.session.options.threshold = float(self.threshold.value)
             self.session.options.hide_below = bool(self.hide.value)
             self.session.options.per_object = bool(self.per_object.value)
-            self.redraw()
+            self.redraw(attention=False)    # the panel shows the same candidate as before
 
     def _attention_changed(self) -> None:
         with self.lock:
@@ -213,11 +214,12 @@ class InteractivePage:
             with self.lock:
                 self._fit_camera()
 
-    def redraw(self) -> None:
+    def redraw(self, attention: bool = True) -> None:
         s = self.session
         self.image.show(s.canvas())
         self.table.show(s.result, len(s.loaded.scene), s.selected, groups=s.groups())
-        self.attention.show(s.result, s.selected)
+        if attention:
+            self.attention.show(s.result, s.selected)
         self._show_status()
 
     def _show_status(self) -> None:
