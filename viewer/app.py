@@ -27,9 +27,9 @@ from core_model.runtime.threads import idle_cores
 from .access import ConnectionGuard, new_token
 from .edit_panel import Edit, EditPanel
 from .edits import CandidateEdits, EditError
-from .regions import propose_regions
+from .regions import DEFAULT_EXAMPLES, propose_regions
 from .scheduler import ScoringQueue
-from .state import Session
+from .state import SAME_OBJECT_IOU, Session, nothing_above
 from .views import CandidateTable, InstructionBox, esc, page_frame, text_html
 
 DEBOUNCE_S = 0.15              # viser sends every keystroke; score once typing pauses
@@ -107,8 +107,13 @@ class InteractivePage:
             self.threshold = gui.add_slider("Threshold", 0.0, 1.0, 0.01,
                                             self.session.options.threshold)
             self.hide = gui.add_checkbox("Hide below threshold", False)
-            self.threshold.on_update(lambda _: self._options_changed())
-            self.hide.on_update(lambda _: self._options_changed())
+            # no hint: its tooltip would stay over the slider above after a click
+            self.per_object = gui.add_checkbox("One box per object", False)
+            gui.add_html(text_html(f'<span style="color:#666">one object: proposals '
+                                   f'overlapping by IoU &ge; {SAME_OBJECT_IOU:g}, shown as '
+                                   f'its best box (+n)</span>'))
+            for control in (self.threshold, self.hide, self.per_object):
+                control.on_update(lambda _: self._options_changed())
         self.table = CandidateTable(gui, self.pick)
         with gui.add_folder("Image"):
             self.upload = gui.add_upload_button("Upload image", mime_type="image/*",
@@ -152,6 +157,7 @@ class InteractivePage:
                 self.attention.set_words(result.encoding)
                 self.instruction.show(result.encoding)
             except TokenizerError as exc:
+                self.attention.set_words(None)
                 self.instruction.show(None, error=str(exc))
             self.redraw()
             self.last_ms = 1000 * (time.perf_counter() - t0)
@@ -171,7 +177,8 @@ class InteractivePage:
         with self.lock:
             self.session.options.threshold = float(self.threshold.value)
             self.session.options.hide_below = bool(self.hide.value)
-            self.image.show(self.session.canvas())
+            self.session.options.per_object = bool(self.per_object.value)
+            self.redraw(attention=False)    # the panel shows the same candidate as before
 
     def _attention_changed(self) -> None:
         with self.lock:
@@ -203,12 +210,13 @@ class InteractivePage:
             try:
                 image = image_from_upload(name, data)
                 scene = Scene(boxes=propose_regions(image), image=image)
-                self.session.load(scene, name, self.session.loaded.examples)
+                self.session.load(scene, name, DEFAULT_EXAMPLES)
             except (SceneError, BoxError) as exc:
                 self.upload_status.content = text_html(f"<b>Upload refused:</b> {esc(exc)}")
                 self.notify("Upload refused", str(exc))
                 return False
-            self.edit_panel.reset(CandidateEdits.of(scene), self.session.loaded.examples)
+            self.instruction.set_examples(DEFAULT_EXAMPLES)
+            self.edit_panel.reset(CandidateEdits.of(scene), DEFAULT_EXAMPLES)
             self.upload_status.content = text_html(
                 f"Showing <b>{esc(name)}</b> ({image.shape[1]} x {image.shape[0]}), "
                 f"{len(self.session.loaded.scene)} proposed regions.")
@@ -235,11 +243,12 @@ class InteractivePage:
             with self.lock:
                 self._fit_camera()
 
-    def redraw(self) -> None:
+    def redraw(self, attention: bool = True) -> None:
         s = self.session
         self.image.show(s.canvas())
-        self.table.show(s.result, len(s.loaded.scene), s.selected)
-        self.attention.show(s.result, s.selected)
+        self.table.show(s.result, len(s.loaded.scene), s.selected, groups=s.groups())
+        if attention:
+            self.attention.show(s.result, s.selected)
         self._show_status()
 
     def _show_status(self) -> None:
@@ -247,7 +256,9 @@ class InteractivePage:
         line = f"<b>{esc(ld.name)}</b>: {len(ld.scene)} regions"
         if s.result is not None:
             best = s.result.best
-            line += f"; best <b>region {best}</b> p={s.result.probs[best]:.4f}"
+            none = nothing_above(s.result, s.options.threshold)
+            line += (f'; <b class="tdu-none">{esc(none)}</b>' if none
+                     else f"; best <b>region {best}</b> p={s.result.probs[best]:.4f}")
             if s.selected != best:
                 line += (f"; selected <b>region {s.selected}</b> "
                          f"p={s.result.probs[s.selected]:.4f}")
