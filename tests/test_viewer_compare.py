@@ -17,6 +17,7 @@ from viewer.browse import COMPARE_CELLS, BrowseError, Browser, compare_browser
 from viewer.cli import main as viewer_main
 from viewer.compare_mode import ComparePage
 from viewer.samples import DataSource
+from viewer.scene_index import SceneIndex
 
 from .test_compare import models
 from .test_viewer_dataset import DATA_SEED, one_thread, run, server  # noqa: F401  (fixtures)
@@ -124,6 +125,31 @@ def test_a_ranked_row_selects_the_region_in_both_models_and_shows_both_attention
         want = result.attention_of(other)[0, 1][result.layout.target, result.layout.text]
         assert np.allclose(shown, want, atol=6e-5)
     assert not np.allclose(a.attention_of(other)[0, 1], b.attention_of(other)[0, 1], atol=1e-3)
+
+
+def test_compare_mode_filters_combine_a_cell_with_top1_and_confidence(server, pair_run):  # noqa: F811
+    """Dataset mode's filters work on compare mode's cells, model A's index giving top-1."""
+    data, (ckpt_a, preds_a), (ckpt_b, preds_b), comparison = pair_run
+    sources = tuple(DataSource.open(Scorer.from_checkpoint(c), c, data, "test", predictions=p,
+                                    progress=False) for c, p in ((ckpt_a, preds_a),
+                                                                 (ckpt_b, preds_b)))
+    lock = threading.Lock()
+    index = SceneIndex(sources[0], lock)
+    index.run()
+    page = ComparePage(server.gui, server.scene, sources, comparison, lock, index=index)
+    records, b = page.browser.predictions, page.browser
+    in_cell = [i for i, r in enumerate(records) if page.pairs[r.id].cell == A_ONLY]
+    top1 = "right" if index.facts[in_cell[0]].right else "wrong"
+    k = int(b.bin_of[in_cell[0]])
+    want = [i for i in in_cell
+            if index.facts[i].right == (top1 == "right") and b.bin_of[i] == k]
+    page.set_cell(A_ONLY)
+    page.set_top1(top1)
+    page.set_bin(k)
+    assert b.order == want
+    assert f"{A_ONLY}, confidence " in page.status.content
+    assert page.pairs[page.view.prediction.id].cell == A_ONLY
+    assert f"top-1 for {index.total} of {index.total} scenes" in page.index_line.content
 
 
 def test_compare_flags_are_refused_where_they_make_no_sense(run, capsys):  # noqa: F811

@@ -315,6 +315,8 @@ class Browser:
         self.pos = self.order.index(found[0])
 
 
-def compare_browser(comparison: Comparison) -> Browser:
-    """Compare mode's view: model A's records, filtered by comparison cell."""
-    return Browser([pair.a for pair in comparison.pairs], COMPARE_CELLS, comparison.cells())
+def compare_browser(comparison: Comparison, index: SceneIndex | None = None) -> Browser:
+    """Compare mode's view: model A's records, filtered by comparison cell (and, with model A's
+    SceneIndex, by A's top-1 and suggestion)."""
+    return Browser([pair.a for pair in comparison.pairs], COMPARE_CELLS, comparison.cells(),
+                   index=index)

@@ -22,18 +22,16 @@ from core_model.scoring.compare import PAIR_CELLS, Comparison, sorted_groups
 from drawing.heatmap import heatmap
 
 from .app import PageApp, red_notice
-from .browse import SORTS, compare_browser
+from .browse import compare_browser
 from .dataset_mode import (
-    NEXT,
-    PREVIOUS,
-    STEP,
     DatasetPage,
-    cell_label,
     command,
     mismatch_html,
     ringed_html,
 )
+from .grid import ImageCache
 from .samples import DataSource, SampleView
+from .scene_index import SceneIndex
 from .state import Session, ViewOptions, attention_views
 from .views import BLANK, CandidateTable, bars_html, esc, page_frame, pieces_html, text_html
 
@@ -74,14 +72,16 @@ class ComparePage(DatasetPage):
 
     def __init__(self, gui: viser.GuiApi, scene_api: viser.SceneApi, sources: tuple[DataSource,
                  DataSource], comparison: Comparison, scoring_lock: threading.Lock, *,
+                 index: SceneIndex | None = None,
                  notify: Callable[[str, str], None] = lambda title, body: None,
                  camera: viser.CameraHandle | None = None):
         self.lock = threading.RLock()
-        self.sources, self.comparison = sources, comparison
+        self.sources, self.comparison, self.index = sources, comparison, index
         self.source, self.labeller, self.notify, self.camera = sources[0], None, notify, camera
         self.pairs = {pair.id: pair for pair in comparison.pairs}
-        self.browser = compare_browser(comparison)
+        self.browser = compare_browser(comparison, index)
         self.views = tuple(SampleView(s, Session(s.scorer, scoring_lock)) for s in sources)
+        self.images = ImageCache(sources[0].image)
         self.view = self.views[0]   # the picture and the attention panel follow model A
         self.quiet = False
 
@@ -90,19 +90,9 @@ class ComparePage(DatasetPage):
                                                 self._attention_changed, controls_width=430)
         self.summary = gui.add_html(self._summary_html())
         self.status = gui.add_html("")
-        with gui.add_folder("Samples"):
-            self.labels_of = {cell_label(self.browser, c): c for c in self.browser.cells}
-            self.cell = gui.add_dropdown("Show", list(self.labels_of))
-            self.order = gui.add_dropdown("Order (by A's p)", list(SORTS))
-            self.step_buttons = gui.add_button_group(STEP, (PREVIOUS, NEXT))
-            self.goto = gui.add_text("Sample id", "", hint="an id from the predictions files")
-            self.go = gui.add_button("Go to id")
-            self.nav = gui.add_html("")
-        self.cell.on_update(lambda _: self._quietly(self.set_cell,
-                                                    self.labels_of[self.cell.value]))
-        self.order.on_update(lambda _: self._quietly(self.set_sort, self.order.value))
-        self.step_buttons.on_click(lambda e: self.step(-1 if e.target.value == PREVIOUS else 1))
-        self.go.on_click(lambda _: self.go_to(self.goto.value))
+        self._sample_controls(gui, "Order (by A's p)", "an id from the predictions files")
+        self._filter_controls(gui)
+        self._calibration_controls(gui)
         with gui.add_folder("Instruction"):
             self.instruction = gui.add_html("")
         with gui.add_folder("Rankings"):
@@ -115,6 +105,9 @@ class ComparePage(DatasetPage):
         self.table = CandidateTable(gui, self.pick, title="Scene ranking (A; B's p beside)")
         command(gui, "Next sample", "N", lambda: self.step(1))
         command(gui, "Previous sample", "P", lambda: self.step(-1))
+        if index is not None:
+            index.listen(self._index_moved)
+            self._index_moved()
         self.show()
         if camera is not None:
             self._fit_camera()
@@ -145,6 +138,9 @@ class ComparePage(DatasetPage):
 
     def _clicked(self, x: float, y: float) -> None:
         with self.lock:
+            if self.grid_on:
+                self._open_tile(x, y)
+                return
             k = self.view.session.pick_at(x, y)
             if k is not None:
                 self.views[1].session.pick(k)
@@ -152,12 +148,12 @@ class ComparePage(DatasetPage):
 
     def _draw(self) -> None:
         v, s = self.view, self.view.session
-        self.image.show(v.canvas())
+        self.image.show(self._grid_canvas() if self.grid_on else v.canvas())
         self.attention.show(s.result, s.selected)
         self._draw_both(s.selected)
         b, pair = self.browser, self.pairs[v.prediction.id]
         truth = "the target" if pair.a.label else "not the target"
-        line = (f"<b>{b.pos + 1} of {len(b.order)}</b> ({esc(b.cell)}, {esc(b.sort)})<br>"
+        line = (f"<b>{b.pos + 1} of {len(b.order)}</b> ({esc(b.filters)}, {esc(b.sort)})<br>"
                 f"<b>{esc(pair.id)}</b> in {esc(pair.a.image_file)}: candidate "
                 f"<b>r{v.candidate}</b> (blue) is {truth} (green): "
                 f'<b class="tdu-pair-cell">{esc(pair.cell)}</b>')
@@ -167,7 +163,8 @@ class ComparePage(DatasetPage):
                      f'<b class="tdu-outcome-{model.lower()}">{esc(pred.outcome)}</b>')
             if view.mismatch:
                 line += " " + mismatch_html(view.p)
-        self.status.content = text_html(line + ringed_html(s.selected, v.candidate))
+        self.status.content = text_html(line + self._grid_line()
+                                        + ringed_html(s.selected, v.candidate))
 
     def _draw_both(self, selected: int) -> None:
         """The ranked rows (A's order, B's p and rank beside) and both models' attention of
@@ -213,8 +210,15 @@ class CompareApp(PageApp):
         first = compare_browser(comparison).current
         for source in sources:              # a model that cannot read the scenes fails now
             source.scorer.prepare(source.scene(first))
+        self.index = SceneIndex(sources[0], self.scoring_lock)   # model A's, for every tab
         super().__init__(self._page, host, port, require_token)
+        self.index.start()
+
+    def stop(self) -> None:
+        super().stop()
+        self.index.stop()
 
     def _page(self, client: viser.ClientHandle) -> ComparePage:
         return ComparePage(client.gui, client.scene, self.sources, self.comparison,
-                           self.scoring_lock, notify=red_notice(client), camera=client.camera)
+                           self.scoring_lock, index=self.index, notify=red_notice(client),
+                           camera=client.camera)

@@ -126,60 +126,9 @@ class DatasetPage:
                                                 self._attention_changed, controls_width=400)
         self.summary = gui.add_html(self._summary_html())
         self.status = gui.add_html("")
-        with gui.add_folder("Samples"):
-            self.labels_of = {cell_label(self.browser, c): c for c in self.browser.cells}
-            self.cell = gui.add_dropdown("Show", list(self.labels_of))
-            self.kind = gui.add_dropdown("Kind", [ANY, *self.browser.kinds],
-                                         hint="instruction kind, as the accuracy by kind "
-                                              "groups them")
-            self.order = gui.add_dropdown("Order", self.browser.sorts)
-            self.step_buttons = gui.add_button_group(STEP, (PREVIOUS, NEXT))
-            self.grid = gui.add_checkbox("Grid", False, hint="tiles of this view's samples, a "
-                                         "page at a time (N/P move pages); a click on a tile "
-                                         "opens it")
-            self.goto = gui.add_text("Sample id", "", hint="an id from the predictions file")
-            self.go = gui.add_button("Go to id")
-            self.nav = gui.add_html("")
-            self.index_line = gui.add_html("")
-        with gui.add_folder("Filters", expand_by_default=False):
-            self.top1 = self.suggested_filter = self.label_filter = None
-            if index is not None:
-                self.top1 = gui.add_dropdown("Top-1", list(TOP1),
-                                             hint="is the scene's best box the target?")
-                self.suggested_filter = gui.add_dropdown(
-                    "Suggested", list(SUGGESTED), hint="a failure's first suggested category")
-                self.top1.on_update(lambda _: self._quietly(self.set_top1, self.top1.value))
-                self.suggested_filter.on_update(lambda _: self._quietly(
-                    self.set_category, self.suggested_filter.value))
-            if labeller is not None:
-                self.label_filter = gui.add_dropdown("Saved label", list(LABELS),
-                                                     hint="the label store's category")
-                self.label_filter.on_update(lambda _: self._quietly(
-                    self.set_label, self.label_filter.value))
-            self.p_range = gui.add_multi_slider("p range", 0.0, 1.0, 0.01, (0.0, 1.0),
-                                                hint="only samples whose p (the file's) is "
-                                                     "in this range")
-        self.p_range.on_update(lambda _: self._quietly(lambda v: self.set_p_range(*v),
-                                                       self.p_range.value))
-        self.grid.on_update(lambda _: self._quietly(self.set_grid, self.grid.value))
-        self.cell.on_update(lambda _: self._quietly(self.set_cell,
-                                                    self.labels_of[self.cell.value]))
-        self.order.on_update(lambda _: self._quietly(self.set_sort, self.order.value))
-        self.kind.on_update(lambda _: self._quietly(self.set_kind, self.kind.value))
-        self.step_buttons.on_click(lambda e: self.step(-1 if e.target.value == PREVIOUS else 1))
-        self.go.on_click(lambda _: self.go_to(self.goto.value))
-        with gui.add_folder("Calibration", expand_by_default=False):
-            rel = reliability(np.array([r.p for r in source.predictions]),
-                              np.array([r.label for r in source.predictions]))
-            self.diagram = gui.add_image(
-                reliability_diagram(rel.edges, rel.accuracy, rel.counts, rel.ece,
-                                    title=source.split), label="reliability of the file's p",
-                format="png")
-            self.bins_of = bin_labels(rel)
-            self.bin = gui.add_dropdown("Confidence bin", list(self.bins_of),
-                                        hint="only the samples of one bar of the diagram")
-        self.bin.on_update(lambda _: self._quietly(lambda label: self.set_bin(
-            self.bins_of[label]), self.bin.value))
+        self._sample_controls(gui, "Order", "an id from the predictions file")
+        self._filter_controls(gui)
+        self._calibration_controls(gui)
         with gui.add_folder("Instruction"):
             self.instruction = gui.add_html("")
         command(gui, "Next sample", "N", lambda: self.step(1))
@@ -199,6 +148,71 @@ class DatasetPage:
         if camera is not None:
             self._fit_camera()
             camera.on_update(self._camera_moved)
+
+    def _sample_controls(self, gui: viser.GuiApi, order: str, id_hint: str) -> None:
+        """The Samples folder: cell, kind, order, step, grid, go to id."""
+        with gui.add_folder("Samples"):
+            self.labels_of = {cell_label(self.browser, c): c for c in self.browser.cells}
+            self.cell = gui.add_dropdown("Show", list(self.labels_of))
+            self.kind = gui.add_dropdown("Kind", [ANY, *self.browser.kinds],
+                                         hint="instruction kind, as the accuracy by kind "
+                                              "groups them")
+            self.order = gui.add_dropdown(order, self.browser.sorts)
+            self.step_buttons = gui.add_button_group(STEP, (PREVIOUS, NEXT))
+            self.grid = gui.add_checkbox("Grid", False, hint="tiles of this view's samples, a "
+                                         "page at a time (N/P move pages); a click on a tile "
+                                         "opens it")
+            self.goto = gui.add_text("Sample id", "", hint=id_hint)
+            self.go = gui.add_button("Go to id")
+            self.nav = gui.add_html("")
+            self.index_line = gui.add_html("")
+        self.grid.on_update(lambda _: self._quietly(self.set_grid, self.grid.value))
+        self.cell.on_update(lambda _: self._quietly(self.set_cell,
+                                                    self.labels_of[self.cell.value]))
+        self.order.on_update(lambda _: self._quietly(self.set_sort, self.order.value))
+        self.kind.on_update(lambda _: self._quietly(self.set_kind, self.kind.value))
+        self.step_buttons.on_click(lambda e: self.step(-1 if e.target.value == PREVIOUS else 1))
+        self.go.on_click(lambda _: self.go_to(self.goto.value))
+
+    def _filter_controls(self, gui: viser.GuiApi) -> None:
+        """The Filters folder: top-1 and suggestion (with an index), saved label (when
+        labelling), p range."""
+        with gui.add_folder("Filters", expand_by_default=False):
+            self.top1 = self.suggested_filter = self.label_filter = None
+            if self.index is not None:
+                self.top1 = gui.add_dropdown("Top-1", list(TOP1),
+                                             hint="is the scene's best box the target?")
+                self.suggested_filter = gui.add_dropdown(
+                    "Suggested", list(SUGGESTED), hint="a failure's first suggested category")
+                self.top1.on_update(lambda _: self._quietly(self.set_top1, self.top1.value))
+                self.suggested_filter.on_update(lambda _: self._quietly(
+                    self.set_category, self.suggested_filter.value))
+            if self.labeller is not None:
+                self.label_filter = gui.add_dropdown("Saved label", list(LABELS),
+                                                     hint="the label store's category")
+                self.label_filter.on_update(lambda _: self._quietly(
+                    self.set_label, self.label_filter.value))
+            self.p_range = gui.add_multi_slider("p range", 0.0, 1.0, 0.01, (0.0, 1.0),
+                                                hint="only samples whose p (the file's) is "
+                                                     "in this range")
+        self.p_range.on_update(lambda _: self._quietly(lambda v: self.set_p_range(*v),
+                                                       self.p_range.value))
+
+    def _calibration_controls(self, gui: viser.GuiApi) -> None:
+        """The Calibration folder: the reliability diagram of the file's p and its bins."""
+        predictions = self.source.predictions
+        with gui.add_folder("Calibration", expand_by_default=False):
+            rel = reliability(np.array([r.p for r in predictions]),
+                              np.array([r.label for r in predictions]))
+            self.diagram = gui.add_image(
+                reliability_diagram(rel.edges, rel.accuracy, rel.counts, rel.ece,
+                                    title=self.source.split),
+                label="reliability of the file's p", format="png")
+            self.bins_of = bin_labels(rel)
+            self.bin = gui.add_dropdown("Confidence bin", list(self.bins_of),
+                                        hint="only the samples of one bar of the diagram")
+        self.bin.on_update(lambda _: self._quietly(lambda label: self.set_bin(
+            self.bins_of[label]), self.bin.value))
 
     def _label_controls(self, gui: viser.GuiApi) -> None:
         self.suggested = gui.add_html("")
@@ -441,11 +455,17 @@ class DatasetPage:
                 f"&rarr; <b class=\"tdu-outcome\">{esc(pred.outcome)}</b>; {top1_html(v.top1)}")
         if v.mismatch:
             line += "<br>" + mismatch_html(v.p)
-        if self.grid_on:
-            pages = self.layout.page_of(len(b.order) - 1) + 1
-            line += (f"<br><i>grid page {self.layout.page_of(b.pos) + 1} of {pages}: a click "
-                     f"on a tile opens it</i>")
-        self.status.content = text_html(line + ringed_html(s.selected, v.candidate))
+        self.status.content = text_html(line + self._grid_line()
+                                        + ringed_html(s.selected, v.candidate))
+
+    def _grid_line(self) -> str:
+        """With the grid on: which page of tiles the picture shows."""
+        if not self.grid_on:
+            return ""
+        b = self.browser
+        pages = self.layout.page_of(len(b.order) - 1) + 1
+        return (f"<br><i>grid page {self.layout.page_of(b.pos) + 1} of {pages}: a click on a "
+                f"tile opens it</i>")
 
     def _grid_canvas(self) -> np.ndarray:
         """The tiles of the page of the view that holds the current sample."""
