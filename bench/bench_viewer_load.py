@@ -4,8 +4,9 @@ it, and the server's memory over time.
 Starts the real command (bundled scene, shipped demo model) and headless Chromium with one
 browser context per tab. Each tab types an instruction key by key (60 ms a key), then waits
 until its page says that instruction was scored and drawn; the time from the last key to then
-is one sample (the 0.15 s debounce included). Then it pauses 0.5-2 s and types the next. The
-server's RSS is read from /proc every 5 s.
+is one sample (the debounce included). Then it pauses 0.5-2 s and types the next. The
+server's RSS is read from /proc every 5 s. Each tab's page load is timed too, from opening the
+URL (the server has said it serves) to the first row of the candidate table.
 
     python bench/bench_viewer_load.py [--tabs 4] [--seconds 600] [--out out/load.json]
 """
@@ -60,11 +61,13 @@ def start_viewer(port: int) -> tuple[subprocess.Popen, str]:
 
 
 async def tab(browser, url: str, seed: int, until: float, latencies: list[float],
-              viewport: tuple[int, int]) -> None:
+              viewport: tuple[int, int], loads: list[float]) -> None:
     context = await browser.new_context(viewport={"width": viewport[0], "height": viewport[1]})
     page = await context.new_page()
+    opened = time.monotonic()
     await page.goto(url)
     await page.get_by_role("button", name=ROW).first.wait_for(timeout=120_000)
+    loads.append(time.monotonic() - opened)
     box = page.locator(INPUT)
     scored = page.locator(".tdu-scored")
     rng = random.Random(seed)
@@ -89,6 +92,7 @@ async def tab(browser, url: str, seed: int, until: float, latencies: list[float]
 async def run(url: str, tabs: int, seconds: float, pid: int, viewport: tuple[int, int]) -> dict:
     from playwright.async_api import async_playwright
     latencies: list[list[float]] = [[] for _ in range(tabs)]
+    loads: list[float] = []
     rss: list[tuple[float, float]] = []
     start = time.monotonic()
     until = start + seconds
@@ -101,9 +105,9 @@ async def run(url: str, tabs: int, seconds: float, pid: int, viewport: tuple[int
     async with async_playwright() as p:
         browser = await p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         await asyncio.gather(sample_memory(), *(tab(browser, url, k, until, latencies[k],
-                                                    viewport) for k in range(tabs)))
+                                                    viewport, loads) for k in range(tabs)))
         await browser.close()
-    return {"latencies_s": latencies, "rss_mb": rss}
+    return {"latencies_s": latencies, "rss_mb": rss, "first_row_s": loads}
 
 
 def main() -> None:
@@ -132,6 +136,7 @@ def main() -> None:
         "max_s": float(every.max()),
         "per_tab_p50_s": [float(np.median(t)) for t in result["latencies_s"]],
         "rss_after_1_min_mb": first_minute, "rss_at_end_mb": result["rss_mb"][-1][1],
+        "first_row_s": result["first_row_s"],
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({**summary, **result}, indent=1))
