@@ -105,13 +105,7 @@ class ComparePage(DatasetPage):
         self.table = CandidateTable(gui, self.pick, title="Scene ranking (A; B's p beside)")
         command(gui, "Next sample", "N", lambda: self.step(1))
         command(gui, "Previous sample", "P", lambda: self.step(-1))
-        if index is not None:
-            index.listen(self._index_moved)
-            self._index_moved()
-        self.show()
-        if camera is not None:
-            self._fit_camera()
-            camera.on_update(self._camera_moved)
+        self._start()
 
     def show(self) -> None:
         """Score the current sample with both models (each reuses its scoring when only the

@@ -141,13 +141,17 @@ class DatasetPage:
         self.table = CandidateTable(gui, self.pick, title="Scene ranking")
         with self.table.folder:
             self.named = gui.add_html("")
-        if index is not None:
-            index.listen(self._index_moved)
+        self._start()
+
+    def _start(self) -> None:
+        """Follow the index, draw the first sample, fit the camera and keep it fitted."""
+        if self.index is not None:
+            self.index.listen(self._index_moved)
             self._index_moved()
         self.show()
-        if camera is not None:
+        if self.camera is not None:
             self._fit_camera()
-            camera.on_update(self._camera_moved)
+            self.camera.on_update(self._camera_moved)
 
     def _sample_controls(self, gui: viser.GuiApi, order: str, id_hint: str) -> None:
         """The Samples folder: cell, kind, order, step, grid, go to id."""
