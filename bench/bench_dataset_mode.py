@@ -52,6 +52,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--images", type=int, default=6)
     parser.add_argument("--steps", type=int, default=60)
+    parser.add_argument("--with-index", action="store_true",
+                        help="step again while the app's SceneIndex scores the split's scenes "
+                             "in the background, as tdu-viewer does after it starts")
     args = parser.parse_args()
     torch.set_num_threads(1)
     work = Path(tempfile.mkdtemp(prefix="tdu-bench-dataset-"))
@@ -70,16 +73,27 @@ def main() -> None:
         port = s.getsockname()[1]
     server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
     store = LabelStore(work / "labels.sqlite")
-    page = DatasetPage(server.gui, server.scene, source, threading.Lock(), failures=True,
+    lock = threading.Lock()
+    page = DatasetPage(server.gui, server.scene, source, lock, failures=True,
                        labeller=Labeller(store, source.key, "bench"))
     page.set_sort("p ascending")     # mixes the images: steps of both kinds
-    same, new, save = [], [], []
+    same, new, save, busy = [], [], [], []
     for i in range(min(args.steps, len(page.browser.order) - 1)):
         image = page.view.prediction.image_file
         page.choose(("ER", "AE", "OOV", "IVI", "OCE")[i % 5])
         save.append(timed(page.save))
         t = timed(lambda: page.step(1))
         (same if page.view.prediction.image_file == image else new).append(t)
+    if args.with_index:
+        from viewer.scene_index import SceneIndex  # not in the code before the index
+        index = SceneIndex(source, lock)
+        index.start()
+        page.browser.jump(0)
+        for _ in range(min(args.steps, len(page.browser.order) - 1)):
+            if index.complete:
+                break
+            busy.append(timed(lambda: page.step(1)))
+        index.stop()
     server.stop()
     regions = np.mean([len(r.boxes) for r in source.dataset.regions.values()])
     print(f"{args.images} tabletop images, {len(source.predictions)} test predictions, "
@@ -91,6 +105,8 @@ def main() -> None:
     if new:
         print(row("step to a sample of a new image", new))
     print(row("save a label (+ progress)", save))
+    if busy:
+        print(row("step while the SceneIndex runs", busy))
 
 
 if __name__ == "__main__":
