@@ -352,3 +352,15 @@ def test_a_failing_listener_does_not_stop_the_index_and_a_failing_scene_is_said(
     broken.thread.join(timeout=60)
     assert not broken.complete and broken.progress == (f"top-1 for 0 of {broken.total} "
                                                        f"scenes (stopped: RuntimeError: boom)")
+
+
+def test_a_held_index_scores_nothing_until_the_hold_ends(source):  # noqa: F811
+    """A page's step holds the index, so the user's scoring does not share the cores."""
+    index = SceneIndex(source, threading.Lock())
+    index.hold(60.0)
+    index.start()
+    index.thread.join(timeout=0.5)
+    assert index.done == 0 and index.thread.is_alive()
+    index.held_until = 0.0                 # the hold ends
+    index.thread.join(timeout=120)
+    assert index.complete

@@ -109,7 +109,9 @@ class ComparePage(DatasetPage):
 
     def show(self) -> None:
         """Score the current sample with both models (each reuses its scoring when only the
-        candidate changed) and draw it."""
+        candidate changed) and draw it (the index waits meanwhile)."""
+        if self.index is not None:
+            self.index.hold()
         pair = self.pairs[self.browser.current.id]
         for view, pred in zip(self.views, (pair.a, pair.b), strict=True):
             view.show(pred)

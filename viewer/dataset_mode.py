@@ -433,7 +433,9 @@ class DatasetPage:
 
     # --- drawing ---
     def show(self) -> None:
-        """Score and draw the browser's current sample."""
+        """Score and draw the browser's current sample (the index waits meanwhile)."""
+        if self.index is not None:
+            self.index.hold()
         pred = self.browser.current
         self.view.show(pred)
         result = self.view.session.result

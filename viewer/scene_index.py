@@ -3,7 +3,9 @@ outcome, margin and first suggested category, from one scoring of each (image, i
 
 A sample's own page scores only the sample shown; filtering by "top-1 wrong" needs every scene,
 so one SceneIndex per app scores them all in a background thread, taking the app's scoring lock
-one scene at a time so that a tab's stepping waits for at most one scene. The scoring is the
+one scene at a time so that a tab's stepping waits for at most one scene; and a page that steps
+`hold`s it for HOLD_S, so that while a user steps the index scores only in the pauses (on two
+cores the two would otherwise halve each other's speed). The scoring is the
 page's own (Scorer.score without attention maps, on a scene DataSource builds), so a p here is
 the p the page shows for that sample. Nothing here knows about viser.
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -23,6 +26,7 @@ from recordings.suggest import suggest
 from .samples import DataSource
 
 log = logging.getLogger(__name__)
+HOLD_S = 0.5     # how long the index waits after a page's step before it scores again
 
 
 @dataclass(frozen=True)
@@ -59,6 +63,7 @@ class SceneIndex:
         self.facts: list[Facts | None] = [None] * len(source.predictions)
         self.listeners: list[Callable[[], None]] = []
         self.stopping = threading.Event()
+        self.held_until = 0.0
         self.thread: threading.Thread | None = None
 
     @property
@@ -81,6 +86,14 @@ class SceneIndex:
         self.stopping.set()
         if self.thread is not None:
             self.thread.join(timeout=30)
+
+    def hold(self, seconds: float = HOLD_S) -> None:
+        """A page is busy: score no new scene for `seconds` (later holds extend it)."""
+        self.held_until = max(self.held_until, time.monotonic() + seconds)
+
+    def _wait_for_pages(self) -> None:
+        while not self.stopping.is_set() and time.monotonic() < self.held_until:
+            self.stopping.wait(min(0.05, max(0.0, self.held_until - time.monotonic())))
 
     def listen(self, fn: Callable[[], None]) -> None:
         """Call fn (from the index's thread) after each scene."""
@@ -105,6 +118,7 @@ class SceneIndex:
                 return
             if all(self.facts[m[0]] is not None for m in by_text.values()):
                 continue
+            self._wait_for_pages()
             first = preds[next(iter(by_text.values()))[0]]
             scene = self.source.scene(first)
             with self.scoring_lock:
@@ -114,6 +128,7 @@ class SceneIndex:
                     return
                 if self.facts[members[0]] is not None:    # scored by an earlier run
                     continue
+                self._wait_for_pages()
                 with self.scoring_lock:
                     result = self.source.scorer.score(prepared, instruction)
                 for i in members:
