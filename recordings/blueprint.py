@@ -1,7 +1,7 @@
 """Where a recording logs each thing, and the layout the viewer opens on (saved in the file).
 
 The image with its boxes takes most of the screen; beside it the instruction, the suggested and
-labelled error category, and the attention views; the time panel steps through the samples.
+labelled error category, why the candidate got its p (failures only), and the attention views; the time panel steps through the samples.
 """
 
 from __future__ import annotations
@@ -24,6 +24,10 @@ SCORES = "sample/scores"                # p of every region as a bar chart
 ATTENTION = "sample/attention/layer_head"   # [layer, head, word, region] of the candidate
 ATTENTION_MEAN = "sample/attention/mean"
 ATTENTION_ROLLOUT = "sample/attention/rollout"
+EXPLAIN = "sample/explain"              # a failure's relevance and occlusion as plain values
+OCCLUSION = "sample/explain/occlusion"  # the table: words and regions by |delta p|
+EXPLAIN_WORDS = "sample/explain/words"      # relevance and |delta p| per word (heatmap)
+EXPLAIN_REGIONS = "sample/explain/regions"  # relevance and |delta p| per region (heatmap)
 SCALARS = "scalars"
 P = "scalars/p"
 LABEL = "scalars/label"
@@ -46,10 +50,15 @@ def blueprint() -> rrb.Blueprint:
         rrb.BarChartView(origin=SCORES, name="p of every region"),
         rrb.TimeSeriesView(origin=SCALARS, name="p and label over samples"),
         name="attention and scores")
+    why = rrb.Tabs(
+        rrb.TextDocumentView(origin=OCCLUSION, name="occlusion: what moved p"),
+        rrb.Spatial2DView(origin=EXPLAIN_WORDS, name="words: relevance and |dp|"),
+        rrb.Spatial2DView(origin=EXPLAIN_REGIONS, name="regions: relevance and |dp|"),
+        name="why this box")
     side = rrb.Vertical(
         rrb.TextDocumentView(origin=INSTRUCTION, name="instruction"),
         rrb.TextDocumentView(origin=SUGGESTION, name="error category"),
-        attention, row_shares=[2, 1.4, 3])
+        why, attention, row_shares=[2, 1.4, 2, 2.6])
     scene = rrb.Spatial2DView(origin=SCENE, name="regions by p (viridis); target green, "
                                                  "candidate blue")
     return rrb.Blueprint(

@@ -30,6 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jpeg-quality", type=int, default=80)
     p.add_argument("--max-side", type=int, default=640,
                    help="scale larger images down to this many pixels (boxes stay exact)")
+    p.add_argument("--no-explain", dest="explain", action="store_false",
+                   help="leave out each failure's relevance and occlusion (why its candidate "
+                        "got its p); they cost about a scene's scoring per failure")
     p.add_argument("-o", "--out", required=True, help="the .rrd file to write")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -78,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
             budget=budget, name=f"{checkpoint.name} {args.split} {args.only}",
             properties={"checkpoint": checkpoint.resolve(),
                         "data": Path(args.data).resolve(), "split": args.split,
-                        "only": args.only}, progress=not args.quiet)
+                        "only": args.only}, explain=args.explain, progress=not args.quiet)
     except (CheckpointError, DataConfigError, SceneError, SourceError, LabelStoreError,
             TokenizerError, BackboneError, OSError) as exc:
         print(f"tdu record: {exc}", file=sys.stderr)

@@ -4,7 +4,9 @@ Per step: the image (JPEG) with every candidate box coloured by its p for this i
 target box green and the scored candidate blue (the paper's Fig. 5 convention); the instruction
 with its word pieces and OOV marks; p, label and outcome; the candidate's word x region
 attention for every layer and head (fp16) with its mean and rollout drawn as labelled heatmaps;
-the suggested error category and, given a label store, the person's label.
+the suggested error category and, given a label store, the person's label. A failure of a
+td-uniter model also gets why its candidate got its p (recordings/explained.py): relevance and
+occlusion of its words and regions as heatmaps and a table, which the suggestion may cite.
 
 The whole scene is scored once per sample (one batch), so the boxes show what the model thinks
 of every region, not only of the scored candidate.
@@ -12,7 +14,6 @@ of every region, not only of the scored candidate.
 
 from __future__ import annotations
 
-import re
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -32,9 +33,11 @@ from drawing.heatmap import heatmap
 from drawing.palette import BLUE, GREEN, colours
 
 from . import blueprint as bp
+from .explained import FailureExplanation, explain_failure, occlusion_markdown, pictures
 from .labels import Label, LabelKey, LabelStore
+from .markdown import md
 from .source import Case
-from .suggest import DESCRIPTIONS, Suggestion, suggest
+from .suggest import DESCRIPTIONS, Evidence, Suggestion, suggest
 
 THIN, THICK = -1.0, -2.5   # line radii; negative: screen points, the same at any image size
 BATCH_BYTES = 8 << 20
@@ -76,10 +79,10 @@ def write_recording(path: str | Path, scorer: Scorer, cases: Iterable[Case], *, 
                     key: Callable[[Prediction], LabelKey] | None = None,
                     budget: Budget = Budget(),
                     name: str = "tdu failures", properties: dict | None = None,
-                    progress: bool = True) -> RecordSummary:
+                    explain: bool = True, progress: bool = True) -> RecordSummary:
     """Log every case and write `path` (first to a temporary file, so a run that stops half-way
     never leaves a truncated recording under the real name). With `labels`, `key(prediction)`
-    gives the LabelKey to look each sample's label up by."""
+    gives the LabelKey to look each sample's label up by; `explain`: explain each failure."""
     if labels is not None and key is None:
         raise ValueError("labels need a key function: prediction -> LabelKey")
     path = Path(path)
@@ -95,7 +98,7 @@ def write_recording(path: str | Path, scorer: Scorer, cases: Iterable[Case], *, 
     if properties:
         rec.send_property("tdu", rr.AnyValues(**{k: str(v) for k, v in properties.items()}))
     mismatched, count = [], 0
-    cache = SceneCache(scorer, budget)
+    cache = SceneCache(scorer, budget, explain)
     try:
         for step, case in enumerate(tqdm(cases, total=total, desc="recording", unit="sample",
                                          disable=not progress)):
@@ -119,8 +122,10 @@ class SceneCache:
     each of its instructions. `cases` yields an image's samples in a run, and the samples of
     one (image, instruction) differ only in the candidate, so one scoring serves them all."""
 
-    def __init__(self, scorer: Scorer, budget: Budget):
+    def __init__(self, scorer: Scorer, budget: Budget, explain: bool = False):
         self.scorer, self.budget = scorer, budget
+        # relevance and occlusion read attention over [text; target; context]
+        self.explain = explain and scorer.config.architecture == "td-uniter"
         self.image_file: str | None = None
 
     def enter(self, image_file: str, scene: Scene) -> None:
@@ -148,8 +153,11 @@ def log_case(rec: rr.RecordingStream, step: int, cache: SceneCache, case: Case,
     result = cache.score(pred.instruction, cand)
     probs = result.probs
     p = float(probs[cand])
-    suggestions = (suggest(pred, scene.boxes, probs, result.encoding, case.gt_boxes)
-                   if pred.is_failure else [])
+    why = (explain_failure(cache.scorer, cache.prepared, result, cand)
+           if pred.is_failure and cache.explain else None)
+    evidence = Evidence(why.words, why.regions) if why else None
+    suggestions = (suggest(pred, scene.boxes, probs, result.encoding, case.gt_boxes,
+                           evidence=evidence) if pred.is_failure else [])
 
     rec.set_time(bp.TIMELINE, sequence=step)
     log_scene(rec, cache, scene.boxes, probs, pred)
@@ -167,6 +175,8 @@ def log_case(rec: rr.RecordingStream, step: int, cache: SceneCache, case: Case,
     rec.log(bp.LABEL, rr.Scalars(float(pred.label)))
     if cache.scorer.config.architecture == "td-uniter":
         log_attention(rec, result, cand)
+    if why is not None:
+        log_explanation(rec, why)
     return pred.agrees(p)
 
 
@@ -214,13 +224,25 @@ def log_attention(rec: rr.RecordingStream, result: ScoreResult, cand: int) -> No
     for entity, layer in ((bp.ATTENTION_MEAN, "mean"), (bp.ATTENTION_ROLLOUT, "rollout")):
         picture = heatmap(word_to_regions(attn, layout, layer, "mean"), rows, cols,
                           highlight=cand)
-        _, png = cv2.imencode(".png", cv2.cvtColor(picture, cv2.COLOR_RGB2BGR), PNG_OPTIONS)
-        rec.log(entity, rr.EncodedImage(contents=png.tobytes(), media_type="image/png"))
+        rec.log(entity, png_image(picture))
 
 
-def md(text: str) -> str:
-    """Text shown literally in markdown."""
-    return re.sub(r"([\\`*_{}\[\]<>()#+\-.!|~])", r"\\\1", str(text))
+def log_explanation(rec: rr.RecordingStream, why: FailureExplanation) -> None:
+    """The pictures and the table for people, the numbers as plain values for readers."""
+    words, regions = pictures(why)
+    rec.log(bp.EXPLAIN_WORDS, png_image(words))
+    rec.log(bp.EXPLAIN_REGIONS, png_image(regions))
+    rec.log(bp.OCCLUSION, rr.TextDocument(occlusion_markdown(why),
+                                          media_type=rr.MediaType.MARKDOWN))
+    rec.log(bp.EXPLAIN, rr.AnyValues(
+        words=why.words.units, word_dp=why.words.selected_delta,
+        region_dp=why.regions.selected_delta, word_relevance=why.word_relevance,
+        region_relevance=why.region_relevance))
+
+
+def png_image(picture: np.ndarray) -> rr.EncodedImage:
+    _, png = cv2.imencode(".png", cv2.cvtColor(picture, cv2.COLOR_RGB2BGR), PNG_OPTIONS)
+    return rr.EncodedImage(contents=png.tobytes(), media_type="image/png")
 
 
 def instruction_markdown(pred: Prediction, encoding: Encoding, p: float) -> str:

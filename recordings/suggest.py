@@ -16,6 +16,13 @@ Categories are tried in ORDER, the most specific evidence first:
   or a location phrase leaves two objects the model accepts; read from the model's own output,
   the weakest evidence.
 - OCE: none of the above.
+
+Given the scored candidate's occlusion (`Evidence`: p after masking each word or removing each
+context region, core_model/scoring/probes.py), a reason may cite it, and says so ("occlusion"):
+a context region whose removal flips the decision supports ER when ER fired and is otherwise
+named as the confusing region for AE; a location word whose masking flips the decision while
+no other word moves p by more than `Thresholds.barely` is AE evidence (the location phrase, not
+what the object is, decided). Without Evidence the rules are as above.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ import numpy as np
 from core_model.data.boxes import iou_matrix
 from core_model.model.tokenizer import Encoding
 from core_model.scoring.predictions import Prediction
+from core_model.scoring.probes import Occlusion
 
 CATEGORIES = ("ER", "AE", "OOV", "IVI", "OCE")   # Table III's row order
 DESCRIPTIONS = {"ER": "Excessive region", "AE": "Ambiguous expression",
@@ -48,6 +56,16 @@ class Thresholds:
     margin: float = 0.1          # AE: two different objects this close in p ...
     min_rival: float = 0.25      # ... and the runner-up at least this likely
     same_object_iou: float = 0.5  # two regions with this IoU are the same object
+    barely: float = 0.05         # occlusion: a word moving p less than this barely moves it
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """The scored candidate's occlusion: each word hidden alone, each context region removed
+    alone (either may be missing)."""
+
+    words: Occlusion | None = None
+    regions: Occlusion | None = None
 
 
 @dataclass(frozen=True)
@@ -58,12 +76,14 @@ class Suggestion:
 
 
 def suggest(prediction: Prediction, boxes, probs, encoding: Encoding, gt_boxes,
-            thresholds: Thresholds = Thresholds()) -> list[Suggestion]:
+            thresholds: Thresholds = Thresholds(), *, evidence: Evidence | None = None
+            ) -> list[Suggestion]:
     """Every category the evidence points to, in ORDER; [OCE] when none does.
 
     prediction: the failure (its `cand_idx` and `target_box` are read);
     boxes [N, 4] and probs [N]: every region of the image and its p for this instruction;
-    gt_boxes [M, 4]: the image's ground-truth objects (the target among them)."""
+    gt_boxes [M, 4]: the image's ground-truth objects (the target among them);
+    evidence: the candidate's occlusion, which reasons may cite."""
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
     probs = np.asarray(probs, dtype=np.float64).reshape(-1)
     gt = np.asarray(gt_boxes, dtype=np.float64).reshape(-1, 4)
@@ -79,6 +99,8 @@ def suggest(prediction: Prediction, boxes, probs, encoding: Encoding, gt_boxes,
         "OOV": (_oov(encoding), ()),
         "AE": _ambiguous(boxes, probs, encoding, thresholds),
     }
+    if evidence is not None:
+        _cite(found, evidence, cand, len(boxes), thresholds)
     out = [Suggestion(c, *found[c]) for c in ORDER if found[c][0]]
     return out or [Suggestion("OCE", "no sign of ER, AE, OOV or IVI: a comprehension error")]
 
@@ -174,6 +196,72 @@ def _ambiguous(boxes: np.ndarray, probs: np.ndarray, encoding: Encoding, t: Thre
         return (f"\"{' '.join(place)}\" leaves two objects the model accepts: r{top} "
                 f"(p {p:.2f}) and r{rival} (p {q:.2f})", (top, rival))
     return "", ()
+
+
+def _cite(found: dict[str, Found], evidence: Evidence, cand: int, n: int, t: Thresholds
+          ) -> None:
+    """Add occlusion's evidence to the ER and AE findings (in place)."""
+    for name, occ in (("words", evidence.words), ("regions", evidence.regions)):
+        if occ is not None and (occ.selected != cand or len(occ.base) != n):
+            raise ValueError(f"the {name} occlusion is of candidate {occ.selected} in a scene "
+                             f"of {len(occ.base)} regions, not of candidate {cand} of {n}")
+    region = _flipping_region(evidence.regions, cand)
+    place = _location_decides(evidence.words, t)
+    if region is not None:
+        r, text = region
+        if found["ER"][0]:
+            found["ER"] = _supported(found["ER"], text, (r,))
+        elif found["AE"][0]:
+            found["AE"] = _supported(found["AE"], text, (r,))
+        else:
+            found["AE"] = (f"occlusion: {text}: r{r} is the confusing region", (r,))
+    if place is not None:
+        if found["AE"][0]:
+            found["AE"] = _supported(found["AE"], place, ())
+        else:
+            found["AE"] = (f"occlusion: {place}: the location phrase decides", (cand,))
+
+
+def _supported(finding: Found, text: str, regions: tuple[int, ...]) -> Found:
+    reason, named = finding
+    return f"{reason}; occlusion supports it: {text}", named + tuple(
+        r for r in regions if r not in named)
+
+
+def _flips(base: float, after: float) -> bool:
+    return (base > 0.5) != (after > 0.5)   # the decision is p > 0.5 (predictions.py)
+
+
+def _flipping_region(occ: Occlusion | None, cand: int) -> tuple[int, str] | None:
+    """The context region whose removal alone flips the decision and moves p most."""
+    if occ is None:
+        return None
+    base, delta = float(occ.base[cand]), occ.selected_delta
+    flipping = [r for r in range(len(delta))
+                if not np.isnan(delta[r]) and _flips(base, base + delta[r])]
+    if not flipping:
+        return None
+    r = max(flipping, key=lambda k: abs(delta[k]))
+    return r, f"removing r{r} flips the decision (p {base:.2f} -> {base + delta[r]:.2f})"
+
+
+def _location_decides(occ: Occlusion | None, t: Thresholds) -> str | None:
+    """A location word whose masking flips the decision while no other word moves p by more
+    than `t.barely`: the text that says so, else None."""
+    if occ is None or not occ.units:
+        return None
+    base, delta = float(occ.base[occ.selected]), np.nan_to_num(occ.selected_delta)
+    place = [w for w, u in enumerate(occ.units) if u.lower() in LOCATION_WORDS]
+    other = [w for w in range(len(occ.units)) if w not in place]
+    flipping = [w for w in place if _flips(base, base + delta[w])]
+    if not flipping or (other and max(abs(delta[w]) for w in other) >= t.barely):
+        return None
+    w = max(flipping, key=lambda k: abs(delta[k]))
+    text = f"masking \"{occ.units[w]}\" moves p by {delta[w]:+.2f}"
+    if other:
+        o = max(other, key=lambda k: abs(delta[k]))
+        text += f" while masking \"{occ.units[o]}\" moves it by {delta[o]:+.2f}"
+    return text
 
 
 def _best_apart(boxes: np.ndarray, probs: np.ndarray, taken: list[int], t: Thresholds

@@ -169,3 +169,80 @@ def test_a_recording_that_stops_half_way_leaves_no_file(run, tmp_path):
     with pytest.raises(OSError, match="disk went away"):
         write_recording(out, scorer, two_then_fail(), total=3, progress=False)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_each_failure_carries_its_relevance_and_occlusion_and_no_explain_leaves_them_out(
+        run, tmp_path):
+    from core_model.model.checkpoint import save_checkpoint
+    from core_model.scoring.probes import occlude_regions, occlude_words
+    from core_model.scoring.scorer import Scorer
+    from recordings.markdown import md
+    from recordings.source import cases, compute_predictions, open_split
+    from recordings.suggest import Evidence, suggest
+
+    data, trained, _ = run
+    # the micro model's p barely moves under any edit after 8 steps: noise on its weights makes
+    # every delta large enough that a wrong number shows
+    loud = Scorer.from_checkpoint(trained)
+    torch.manual_seed(0)
+    with torch.no_grad():
+        for param in loud.model.parameters():
+            param.add_(torch.randn_like(param) * 0.3)
+    ckpt = save_checkpoint(tmp_path / "loud", loud.model, loud.tokenizer)
+    base = ["record", "--checkpoint", str(ckpt), "--data", str(data), "--split", "test",
+            "--size", "all", "--quiet"]
+    out = tmp_path / "explained.rrd"
+    assert tdu(base + ["-o", str(out)]) == 0
+    store = RrdReader(out).stream().collect()
+    _, ids = column(store, bp.INFO, "sample_id")
+    scorer = Scorer.from_checkpoint(ckpt)
+    dataset = open_split(scorer, data, "test", size=None, progress=False)
+    by_id = {r.id: r for r in compute_predictions(scorer, dataset, ckpt)}
+    failures = [by_id[i] for i in ids]
+    assert len(failures) >= 5 and all(r.is_failure for r in failures)
+    steps, words = column(store, bp.EXPLAIN, "words")
+    assert steps == list(range(len(failures)))
+    _, word_dp = column(store, bp.EXPLAIN, "word_dp")
+    _, region_dp = column(store, bp.EXPLAIN, "region_dp")
+    _, word_rel = column(store, bp.EXPLAIN, "word_relevance")
+    _, region_rel = column(store, bp.EXPLAIN, "region_relevance")
+    _, tables = column(store, bp.OCCLUSION, "TextDocument:text")
+    _, suggested = column(store, bp.INFO, "suggested")
+    for entity in (bp.EXPLAIN_WORDS, bp.EXPLAIN_REGIONS):
+        _, blobs = column(store, entity, "EncodedImage:blob")
+        assert len(blobs) == len(failures) and all(len(b) > 100 for b in blobs)
+
+    moved = []
+    for i, case in enumerate(cases(dataset, failures)):
+        pred, k = case.prediction, case.prediction.cand_idx
+        by_word = occlude_words(scorer, case.scene, pred.instruction, selected=k)
+        by_region = occlude_regions(scorer, case.scene, pred.instruction, selected=k)
+        assert words[i] == by_word.units
+        assert np.allclose(word_dp[i], by_word.selected_delta, atol=1e-5)
+        assert np.allclose(region_dp[i], by_region.selected_delta, atol=1e-5, equal_nan=True)
+        assert np.isnan(region_dp[i][k])           # the candidate itself is never removed
+        moved.append(np.abs(by_word.selected_delta).max())
+        why = scorer.explain(case.scene, pred.instruction, candidates=[k])
+        assert np.allclose(word_rel[i], why.words(k), atol=1e-5)
+        assert np.allclose(region_rel[i], why.regions(k), atol=1e-5)
+        top = int(np.argmax(np.abs(by_word.selected_delta)))
+        assert tables[i].startswith(f"### Why r{k}")
+        assert md(f"moves p by {by_word.selected_delta[top]:+.2f}") in tables[i].splitlines()[1]
+        rows = [line for line in tables[i].splitlines() if line.startswith("| word")
+                or line.startswith("| region")]
+        shown = [abs(float(line.split("|")[2])) for line in rows]
+        assert 1 <= len(rows) <= 8 and shown == sorted(shown, reverse=True)
+        again = suggest(pred, case.scene.boxes, by_word.base, scorer.encode(pred.instruction),
+                        case.gt_boxes, evidence=Evidence(by_word, by_region))
+        assert suggested[i] == again[0].category
+
+    assert np.median(moved) > 0.01
+
+    plain = tmp_path / "plain.rrd"
+    assert tdu(base + ["--no-explain", "-o", str(plain)]) == 0
+    def explained(s):
+        return [c for c in s.reader(index=bp.TIMELINE, contents=f"/{bp.EXPLAIN}/**")
+                .to_arrow_table().column_names if c.startswith("/")]
+
+    assert len(explained(store)) >= 8
+    assert explained(RrdReader(plain).stream().collect()) == []

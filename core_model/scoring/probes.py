@@ -170,6 +170,31 @@ def occlude_regions(scorer: Scorer, scene: Scene | PreparedScene, instruction: s
     return Occlusion("region", [f"region {r}" for r in range(n)], base, probs, selected, top)
 
 
+def occlude_candidate(scorer: Scorer, scene: Scene | PreparedScene, result: ScoreResult,
+                      candidate: int, *, mode: str = "mask") -> tuple[Occlusion, Occlusion]:
+    """Each word hidden alone and each context region removed alone, p of this one candidate
+    only, in one `score_edits` call: what a recording needs per failure, at the cost of about
+    one scene's scoring. `result` is the unedited scene's scores (reused, not recomputed); the
+    two Occlusions equal `occlude_words` and `occlude_regions` with `candidates=[candidate]`."""
+    prepared = scene if isinstance(scene, PreparedScene) else scorer.prepare(scene)
+    encoding, base = result.encoding, result.probs
+    n = len(base)
+    if n != prepared.region_loc.shape[0]:
+        raise ValueError(f"the scores are of {n} regions; the scene has "
+                         f"{prepared.region_loc.shape[0]}")
+    if not 0 <= candidate < n:
+        raise IndexError(f"candidate {candidate}; the scene has {n}")
+    words = len(encoding.words)
+    edits = ([Edit(words=frozenset({w})) for w in range(words)]
+             + [Edit(regions=frozenset({r})) for r in range(n)])
+    probs = score_edits(scorer, prepared, encoding, edits, word_mode=mode,
+                        candidates=[candidate])
+    return (Occlusion(f"word ({mode})", [w.text for w in encoding.words], base, probs[:words],
+                      candidate, result.best),
+            Occlusion("region", [f"region {r}" for r in range(n)], base, probs[words:],
+                      candidate, result.best))
+
+
 def _start(scorer: Scorer, scene: Scene | PreparedScene, instruction: str | Encoding,
            selected: int | None, candidates: Collection[int] | None
            ) -> tuple[PreparedScene, Encoding, np.ndarray, int, int, set[int] | None]:
