@@ -138,3 +138,82 @@ def test_a_suggestion_names_the_regions_its_reason_speaks_of(tokenizer, plain):
     enc = tokenizer.tokenize("grab the white rectangle small box")
     assert suggest(prediction(), GT, [0.3, 0.9, 0.1, 0.05], enc, GT)[0].regions == ()
     assert suggest(prediction(), GT, [0.3, 0.9, 0.1, 0.05], plain, GT)[0].regions == ()
+
+
+def occlusion(kind, units, base, cand, deltas):
+    """An Occlusion of candidate `cand` whose p moves by `deltas` (one per unit)."""
+    from core_model.scoring.probes import Occlusion
+    base = np.asarray(base, np.float64)
+    probs = np.full((len(units), len(base)), np.nan)
+    probs[:, cand] = base[cand] + np.asarray(deltas, np.float64)
+    return Occlusion(kind, list(units), base, probs, cand, int(np.argmax(base)))
+
+
+def word_evidence(encoding, probs, cand, moves):
+    from recordings.suggest import Evidence
+    units = [w.text for w in encoding.words]
+    return Evidence(words=occlusion("word (mask)", units, probs, cand,
+                                    [moves.get(u, 0.0) for u in units]))
+
+
+def region_evidence(probs, cand, moves):
+    from recordings.suggest import Evidence
+    deltas = [np.nan if r == cand else moves.get(r, 0.0) for r in range(len(probs))]
+    return Evidence(regions=occlusion("region", [f"region {r}" for r in range(len(probs))],
+                                      probs, cand, deltas))
+
+
+def test_a_location_word_that_alone_flips_a_false_positive_is_cited_as_ambiguous(tokenizer):
+    where = tokenizer.tokenize("grab the red cup on the left")
+    probs = [0.3, 0.9, 0.1, 0.05]
+    assert categories(prediction(cand=1), GT, probs, where, GT) == ["OCE"]
+    decides = word_evidence(where, probs, 1, {"left": -0.62, "red": 0.03, "cup": -0.01})
+    out = suggest(prediction(cand=1), GT, probs, where, GT, evidence=decides)
+    assert [s.category for s in out] == ["AE"] and out[0].regions == (1,)
+    assert out[0].reason.startswith("occlusion: ")
+    assert 'masking "left" moves p by -0.62 while masking "red" moves it by +0.03' in out[0].reason
+    # the colour word moves p too: the location phrase did not decide alone
+    both = word_evidence(where, probs, 1, {"left": -0.62, "red": -0.3})
+    assert categories(prediction(cand=1), GT, probs, where, GT, evidence=both) == ["OCE"]
+    # masking it moves p but does not flip the decision
+    weak = word_evidence(where, probs, 1, {"left": -0.3})
+    assert categories(prediction(cand=1), GT, probs, where, GT, evidence=weak) == ["OCE"]
+
+
+def test_a_region_whose_removal_flips_the_decision_is_named_as_the_confusing_one(plain):
+    probs = [0.3, 0.9, 0.1, 0.05]
+    flip = region_evidence(probs, 1, {2: -0.6, 3: -0.1})
+    out = suggest(prediction(cand=1), GT, probs, plain, GT, evidence=flip)
+    assert [s.category for s in out] == ["AE"] and out[0].regions == (2,)
+    assert out[0].reason == ("occlusion: removing r2 flips the decision (p 0.90 -> 0.30): r2 "
+                             "is the confusing region")
+    # ER already fired: occlusion supports it and its region joins the ones named
+    regions = np.concatenate([GT, [[90, 90, 370, 160]]])
+    er_probs = [0.2, 0.1, 0.1, 0.1, 0.8]
+    out = suggest(prediction(cand=4), regions, er_probs, plain, GT,
+                  evidence=region_evidence(er_probs, 4, {1: -0.45}))
+    assert [s.category for s in out] == ["ER"] and out[0].regions == (4, 1)
+    assert out[0].reason == ("candidate r4 spans the target and 1 other object; occlusion "
+                             "supports it: removing r1 flips the decision (p 0.80 -> 0.35)")
+
+
+def test_occlusion_supports_an_ambiguity_that_fired_and_changes_nothing_without_a_flip(
+        tokenizer, plain):
+    probs = [0.52, 0.58, 0.1, 0.05]
+    first = suggest(prediction(), GT, probs, plain, GT)[0]
+    out = suggest(prediction(), GT, probs, plain, GT, evidence=region_evidence(probs, 0, {1: -0.4}))
+    assert out[0].category == "AE" and out[0].regions == (1, 0)
+    assert out[0].reason == (f"{first.reason}; occlusion supports it: removing r1 flips the "
+                             f"decision (p 0.52 -> 0.12)")
+    # no edit flips the decision: every rule's output is the one without evidence
+    where = tokenizer.tokenize("grab the red cup in the upper left box")
+    for enc, p in ((plain, [0.3, 0.9, 0.1, 0.05]), (where, [0.55, 0.95, 0.1, 0.05])):
+        calm = word_evidence(enc, p, 0, {w.text: 0.01 for w in enc.words})
+        assert suggest(prediction(), GT, p, enc, GT, evidence=calm) == suggest(
+            prediction(), GT, p, enc, GT)
+
+
+def test_evidence_of_another_candidate_is_refused(plain):
+    probs = [0.3, 0.9, 0.1, 0.05]
+    with pytest.raises(ValueError, match="occlusion is of candidate 1 .* not of candidate 0"):
+        suggest(prediction(), GT, probs, plain, GT, evidence=region_evidence(probs, 1, {}))
