@@ -30,9 +30,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jpeg-quality", type=int, default=80)
     p.add_argument("--max-side", type=int, default=640,
                    help="scale larger images down to this many pixels (boxes stay exact)")
-    p.add_argument("--no-explain", dest="explain", action="store_false",
-                   help="leave out each failure's relevance and occlusion (why its candidate "
-                        "got its p); they cost about a scene's scoring per failure")
+    p.add_argument("--explain", action=argparse.BooleanOptionalAction, default=False,
+                   help="add each failure's relevance and occlusion (why its candidate got its "
+                        "p, cited by the suggestion); off by default: it makes a failure about "
+                        "3.5x slower to record (docs/benchmarks.md)")
     p.add_argument("-o", "--out", required=True, help="the .rrd file to write")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 

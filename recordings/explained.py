@@ -1,10 +1,12 @@
 """Why the recorded candidate got its p: relevance over its words and regions, and occlusion
 (p after hiding each word or removing each context region), for one failure of a recording.
 
-Rerun-free, so the numbers and the table are tested without a recording. The cost is kept to
-about one scene's scoring: relevance is one forward and backward pass of the candidate's
-sequence alone, and every occlusion of the candidate goes through one `score_edits` call
-(core_model/scoring/probes.py `occlude_candidate`).
+Rerun-free, so the numbers and the table are tested without a recording. Only the one candidate
+is explained: relevance is one forward and backward pass of its sequence alone, and all its
+occlusions go through one `score_edits` call (core_model/scoring/probes.py `occlude_candidate`).
+Still, for the demo model on a 42-region scene (one thread) relevance took 90 ms, the words' 16
+occlusions 180 ms and the regions' 42 occlusions 490 ms, against 290 ms to score the scene
+(whose first layer shares work between candidates, which edited sequences cannot).
 """
 
 from __future__ import annotations

@@ -4,9 +4,10 @@ Per step: the image (JPEG) with every candidate box coloured by its p for this i
 target box green and the scored candidate blue (the paper's Fig. 5 convention); the instruction
 with its word pieces and OOV marks; p, label and outcome; the candidate's word x region
 attention for every layer and head (fp16) with its mean and rollout drawn as labelled heatmaps;
-the suggested error category and, given a label store, the person's label. A failure of a
-td-uniter model also gets why its candidate got its p (recordings/explained.py): relevance and
-occlusion of its words and regions as heatmaps and a table, which the suggestion may cite.
+the suggested error category and, given a label store, the person's label. With `explain`, a
+failure of a td-uniter model also gets why its candidate got its p (recordings/explained.py):
+relevance and occlusion of its words and regions as heatmaps and a table, which the suggestion
+may cite. Off by default: it makes a failure about 3.5x slower to record (docs/benchmarks.md).
 
 The whole scene is scored once per sample (one batch), so the boxes show what the model thinks
 of every region, not only of the scored candidate.
@@ -79,10 +80,11 @@ def write_recording(path: str | Path, scorer: Scorer, cases: Iterable[Case], *, 
                     key: Callable[[Prediction], LabelKey] | None = None,
                     budget: Budget = Budget(),
                     name: str = "tdu failures", properties: dict | None = None,
-                    explain: bool = True, progress: bool = True) -> RecordSummary:
+                    explain: bool = False, progress: bool = True) -> RecordSummary:
     """Log every case and write `path` (first to a temporary file, so a run that stops half-way
     never leaves a truncated recording under the real name). With `labels`, `key(prediction)`
-    gives the LabelKey to look each sample's label up by; `explain`: explain each failure."""
+    gives the LabelKey to look each sample's label up by; `explain`: explain each failure (about
+    three scene scorings more per failure: relevance, and occlusion of each word and region)."""
     if labels is not None and key is None:
         raise ValueError("labels need a key function: prediction -> LabelKey")
     path = Path(path)

@@ -18,6 +18,7 @@ from core_model.scoring.probes import (
     curve_area,
     edited_encoding,
     edited_scene,
+    occlude_candidate,
     occlude_regions,
     occlude_words,
     perturbation_curves,
@@ -150,6 +151,25 @@ def test_region_occlusion_equals_a_fresh_score_of_the_smaller_scene(toy_scorer, 
         fresh = toy_scorer.score(edited_scene(scene, [r]), text).probs
         assert np.isnan(occlusion.probs[r, r])
         np.testing.assert_allclose(np.delete(occlusion.probs[r], r), fresh, atol=1e-5)
+
+
+def test_one_candidates_words_and_regions_in_one_call_equal_the_separate_probes(
+        toy_scorer, test_scenes):
+    scene, text, _ = test_scenes[4]
+    result = toy_scorer.score(scene, text)
+    k = int(np.argsort(result.probs)[-2])          # not the top candidate
+    words, regions = occlude_candidate(toy_scorer, scene, result, k)
+    for got, fresh in ((words, occlude_words(toy_scorer, scene, text, selected=k)),
+                       (regions, occlude_regions(toy_scorer, scene, text, selected=k))):
+        assert (got.kind, got.units, got.selected, got.top) == (fresh.kind, fresh.units, k,
+                                                                 result.best)
+        np.testing.assert_allclose(got.selected_delta, fresh.selected_delta, atol=1e-5)
+    assert np.abs(words.selected_delta).max() > 0.1    # the colour word moves it
+    assert np.isnan(regions.selected_delta[k]) and np.isnan(words.probs[:, result.best]).all()
+    with pytest.raises(IndexError, match="candidate 9; the scene has 5"):
+        occlude_candidate(toy_scorer, scene, result, 9)
+    with pytest.raises(ValueError, match="the scores are of 5 regions; the scene has 4"):
+        occlude_candidate(toy_scorer, edited_scene(scene, [0]), result, 1)
 
 
 def test_compare_instructions_gives_both_rankings_and_the_change(toy_scorer, test_scenes):

@@ -192,7 +192,7 @@ def test_each_failure_carries_its_relevance_and_occlusion_and_no_explain_leaves_
     base = ["record", "--checkpoint", str(ckpt), "--data", str(data), "--split", "test",
             "--size", "all", "--quiet"]
     out = tmp_path / "explained.rrd"
-    assert tdu(base + ["-o", str(out)]) == 0
+    assert tdu(base + ["--explain", "-o", str(out)]) == 0
     store = RrdReader(out).stream().collect()
     _, ids = column(store, bp.INFO, "sample_id")
     scorer = Scorer.from_checkpoint(ckpt)

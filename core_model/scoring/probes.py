@@ -173,9 +173,9 @@ def occlude_regions(scorer: Scorer, scene: Scene | PreparedScene, instruction: s
 def occlude_candidate(scorer: Scorer, scene: Scene | PreparedScene, result: ScoreResult,
                       candidate: int, *, mode: str = "mask") -> tuple[Occlusion, Occlusion]:
     """Each word hidden alone and each context region removed alone, p of this one candidate
-    only, in one `score_edits` call: what a recording needs per failure, at the cost of about
-    one scene's scoring. `result` is the unedited scene's scores (reused, not recomputed); the
-    two Occlusions equal `occlude_words` and `occlude_regions` with `candidates=[candidate]`."""
+    only, in one `score_edits` call: what a recording needs per failure (words + regions rows
+    of one sequence each). `result` is the unedited scene's scores (reused, not recomputed);
+    the two Occlusions equal `occlude_words` and `occlude_regions` of the candidate."""
     prepared = scene if isinstance(scene, PreparedScene) else scorer.prepare(scene)
     encoding, base = result.encoding, result.probs
     n = len(base)
