@@ -45,11 +45,12 @@ def explain_failure(scorer: Scorer, prepared: PreparedScene, result: ScoreResult
 
 def pictures(x: FailureExplanation) -> tuple[np.ndarray, np.ndarray]:
     """Two labelled heatmaps in the attention images' style: words and regions, each with a row
-    of relevance and a row of |delta p| under occlusion, every row scaled to its own max."""
+    of relevance scaled to its max (it has no unit) and a row of |delta p| under occlusion on
+    p's own scale, so edits that barely move p stay dark instead of being scaled up."""
     def rows(relevance: np.ndarray, delta: np.ndarray) -> np.ndarray:
-        m = np.stack([relevance, np.abs(np.nan_to_num(delta))]).astype(np.float64)
-        top = m.max(axis=1, keepdims=True)
-        return np.divide(m, top, out=np.zeros_like(m), where=top > 0)
+        top = float(np.max(relevance))
+        scaled = relevance / top if top > 0 else np.zeros_like(relevance)
+        return np.stack([scaled, np.clip(np.abs(np.nan_to_num(delta)), 0.0, 1.0)])
 
     words = heatmap(rows(x.word_relevance, x.words.selected_delta), ["relevance", "|dp| masked"],
                     x.words.units)
