@@ -68,7 +68,7 @@ def main() -> None:
             if chosen:
                 describe(scorer, dataset, chosen, f"{kind} of {args.data} {args.split}")
 
-        def record(budget: Budget, name: str, chosen=preds, explain: bool = True):
+        def record(budget: Budget, name: str, chosen=preds, explain: bool = False):
             return write_recording(tmp / name, scorer, cases(dataset, chosen), total=len(chosen),
                                    budget=budget, explain=explain, progress=False)
 
@@ -116,7 +116,7 @@ def explanation_cost(record, failures: list, rounds: int) -> None:
     print("| explanation | failures/s | ms per failure | KB per failure |")
     print("|---|---|---|---|")
     for explain in (False, True):
-        print(f"| {'on' if explain else 'off (--no-explain)'} | "
+        print(f"| {'on (--explain)' if explain else 'off (the default)'} | "
               f"{len(failures) / median[explain]:.2f} | "
               f"{1000 * median[explain] / len(failures):.0f} | {sizes[explain]:.1f} |")
     print(f"explanation cost: {100 * (median[True] / median[False] - 1):+.0f} % of a failure's "

@@ -33,7 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--explain", action=argparse.BooleanOptionalAction, default=False,
                    help="add each failure's relevance and occlusion (why its candidate got its "
                         "p, cited by the suggestion); off by default: it makes a failure about "
-                        "3.5x slower to record (docs/benchmarks.md)")
+                        "3x slower to record (docs/benchmarks.md)")
     p.add_argument("-o", "--out", required=True, help="the .rrd file to write")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 

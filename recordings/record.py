@@ -7,7 +7,7 @@ attention for every layer and head (fp16) with its mean and rollout drawn as lab
 the suggested error category and, given a label store, the person's label. With `explain`, a
 failure of a td-uniter model also gets why its candidate got its p (recordings/explained.py):
 relevance and occlusion of its words and regions as heatmaps and a table, which the suggestion
-may cite. Off by default: it makes a failure about 3.5x slower to record (docs/benchmarks.md).
+may cite. Off by default: it makes a failure about 3x slower to record (docs/benchmarks.md).
 
 The whole scene is scored once per sample (one batch), so the boxes show what the model thinks
 of every region, not only of the scored candidate.
