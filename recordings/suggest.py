@@ -2,8 +2,9 @@
 
 A pure function of what both the recorder and the viewer's labelling page hold (the prediction,
 the scene's boxes and per-candidate p, the instruction's encoding, the image's ground-truth
-boxes), so the two always suggest the same. The person labelling decides; this only points,
-and a suggestion carries the regions its reason names so the page can draw them.
+boxes), so the two suggest the same; only a recording made with --explain passes occlusion
+(`Evidence`, below), which the page does not compute. The person labelling decides; this only
+points, and a suggestion carries the regions its reason names so the page can draw them.
 
 Categories are tried in ORDER, the most specific evidence first:
 - IVI: the target (or the scored candidate) is too small or too thin for a region crop to carry
