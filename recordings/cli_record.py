@@ -30,6 +30,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jpeg-quality", type=int, default=80)
     p.add_argument("--max-side", type=int, default=640,
                    help="scale larger images down to this many pixels (boxes stay exact)")
+    p.add_argument("--explain", action=argparse.BooleanOptionalAction, default=False,
+                   help="add each failure's relevance and occlusion (why its candidate got its "
+                        "p, cited by the suggestion); off by default: it makes a failure about "
+                        "3x slower to record (docs/benchmarks.md)")
     p.add_argument("-o", "--out", required=True, help="the .rrd file to write")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -78,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
             budget=budget, name=f"{checkpoint.name} {args.split} {args.only}",
             properties={"checkpoint": checkpoint.resolve(),
                         "data": Path(args.data).resolve(), "split": args.split,
-                        "only": args.only}, progress=not args.quiet)
+                        "only": args.only}, explain=args.explain, progress=not args.quiet)
     except (CheckpointError, DataConfigError, SceneError, SourceError, LabelStoreError,
             TokenizerError, BackboneError, OSError) as exc:
         print(f"tdu record: {exc}", file=sys.stderr)
