@@ -1,8 +1,9 @@
 """The viser app: a server whose every browser tab gets its own interactive page.
 
 Interactive mode: one scene (from the command line, or uploaded into a tab), an instruction box
-that rescores as the user types, boxes coloured by p(target), the attention panel, and an
-editable candidate set (viewer/edit_panel.py).
+that rescores as the user types, boxes coloured by p(target), the attention panel with its
+"Explain by" methods (viewer/explain_views.py), a "What if" folder (viewer/whatif_panel.py) and
+an editable candidate set (viewer/edit_panel.py).
 PageApp is the server either mode runs on (dataset mode's page is in dataset_mode.py).
 """
 
@@ -27,10 +28,13 @@ from core_model.runtime.threads import idle_cores
 from .access import ConnectionGuard, new_token
 from .edit_panel import Edit, EditPanel
 from .edits import CandidateEdits, EditError
+from .explain_views import ExplainSession
 from .regions import DEFAULT_EXAMPLES, propose_regions
 from .scheduler import ScoringQueue
-from .state import SAME_OBJECT_IOU, Session, nothing_above
+from .state import SAME_OBJECT_IOU, nothing_above
 from .views import CandidateTable, InstructionBox, esc, page_frame, text_html
+from .whatif import WhatIf, drop_box, hide_word, other_instruction
+from .whatif_panel import WhatIfPanel
 
 DEBOUNCE_S = 0.15              # viser sends every keystroke; score once typing pauses
 MAX_UPLOAD_BYTES = 20_000_000
@@ -91,14 +95,15 @@ class InteractivePage:
         self.camera = camera
         self.scoring = scoring          # None: score on the debounce timer's thread
         self.typed = 0                  # instructions typed so far: a newer one makes older stale
-        self.session = Session(scorer)
+        self.session = ExplainSession(scorer)
         self.notify = notify
         self.session.load(start.scene, start.name, start.examples)
         self.last_ms: float | None = None
 
         self.image, self.attention = page_frame(gui, scene_api, scorer.config,
                                                 self.session.options, self._clicked,
-                                                self._attention_changed, controls_width=380)
+                                                self._attention_changed, controls_width=380,
+                                                explain_by=True)
         self.status = gui.add_html("")
         self.debounce = Debouncer(DEBOUNCE_S, self._queue_instruction)
         with gui.add_folder("Instruction"):
@@ -115,6 +120,7 @@ class InteractivePage:
             for control in (self.threshold, self.hide, self.per_object):
                 control.on_update(lambda _: self._options_changed())
         self.table = CandidateTable(gui, self.pick)
+        self.whatif = WhatIfPanel(gui, self.what_if)
         with gui.add_folder("Image"):
             self.upload = gui.add_upload_button("Upload image", mime_type="image/*",
                                                 hint=f"PNG, JPEG, BMP, WebP or TIFF, up to "
@@ -155,9 +161,11 @@ class InteractivePage:
                 if version is not None and version != self.typed:
                     return
                 self.attention.set_words(result.encoding)
+                self.whatif.set_words(result.encoding)
                 self.instruction.show(result.encoding)
             except TokenizerError as exc:
                 self.attention.set_words(None)
+                self.whatif.set_words(None)
                 self.instruction.show(None, error=str(exc))
             self.redraw()
             self.last_ms = 1000 * (time.perf_counter() - t0)
@@ -183,6 +191,33 @@ class InteractivePage:
     def _attention_changed(self) -> None:
         with self.lock:
             self.redraw()
+
+    def what_if(self, kind: str, value: object = None) -> WhatIf | None:
+        """Score one edit of the input ("word": hide word `value` as the folder's mode says,
+        "box": drop the selected box, "text": instruction `value` instead) and show every
+        candidate's new p; a bad one only earns a message."""
+        with self.lock:
+            s = self.session
+            if s.result is None:
+                self.whatif.say("No scores yet: type an instruction.")
+                return None
+            try:
+                with s.scoring_lock:
+                    if kind == "word":
+                        result = hide_word(s.scorer, s.loaded.prepared, s.result, int(value),
+                                           self.whatif.mode.value)
+                    elif kind == "box":
+                        result = drop_box(s.scorer, s.loaded.prepared, s.result, s.selected)
+                    elif kind == "text":
+                        result = other_instruction(s.scorer, s.loaded.prepared, s.result,
+                                                   str(value))
+                    else:
+                        raise ValueError(f"what if: 'word', 'box' or 'text', not {kind!r}")
+            except (TokenizerError, IndexError, ValueError) as exc:
+                self.whatif.say(f"Not scored: {exc}")
+                return None
+            self.whatif.show(result)
+            return result
 
     def apply_edit(self, change: Edit, what: str) -> bool:
         """Edit the candidate set, rescan the scene with it and rescore (a drawn box becomes
@@ -248,7 +283,7 @@ class InteractivePage:
         self.image.show(s.canvas())
         self.table.show(s.result, len(s.loaded.scene), s.selected, groups=s.groups())
         if attention:
-            self.attention.show(s.result, s.selected)
+            self.attention.show(s.result, s.selected, s.explained())
         self._show_status()
 
     def _show_status(self) -> None:

@@ -28,6 +28,7 @@ class ViewOptions:
     head: Head = "mean"
     word: int | None = None         # sequence position of the picked word piece
     per_object: bool = False        # one box per object: overlapping proposals grouped
+    method: str = "attention"       # "Explain by" (viewer/explain_views.py METHODS)
 
 
 @dataclass
@@ -169,13 +170,18 @@ class Session:
             return None
         return object_groups(self.loaded.scene.boxes, self.result.ranked())
 
+    def tint(self) -> np.ndarray | None:
+        """[N] weights to tint the boxes by (None: no tint): the picked word's attention."""
+        if self.options.word is None:
+            return None
+        return attention_views(self.result, self.selected, self.options).word_regions
+
     def canvas(self) -> np.ndarray:
         """The picture: boxes coloured by p, tinted by the picked word's attention, legends."""
         ld, opts = self.loaded, self.options
         picture = ld.picture
-        weights = None
-        if self.result is not None and opts.word is not None:
-            weights = attention_views(self.result, self.selected, opts).word_regions
+        weights = None if self.result is None else self.tint()
+        if weights is not None:
             picture = tint_regions(picture, ld.boxes, weights)
         probs = None if self.result is None else self.result.probs
         groups = self.groups()

@@ -18,7 +18,8 @@ from core_model.model.tokenizer import Encoding
 from drawing.heatmap import heatmap
 
 from .display import screen_to_plane
-from .state import ViewOptions, attention_views
+from .explain_views import METHODS, ExplainedViews, attention_explained
+from .state import ViewOptions
 
 IMAGE_HEIGHT = 3.0   # world units of the image mesh; its width follows the aspect ratio
 LAYERS_MEAN, LAYERS_ROLLOUT, HEADS_MEAN, NO_WORD = "mean over layers", "rollout", \
@@ -216,7 +217,7 @@ def bars_html(labels: list[str], values: np.ndarray, css: str, title: str,
     rows = "".join(
         f'<tr><td style="white-space:nowrap;padding-right:4px">{esc(labels[i])}</td>'
         f'<td style="width:100%"><div style="background:#5a7;height:9px;'
-        f'width:{100 * values[i] / peak:.1f}%"></div></td><td class="v" style="font-family:'
+        f'width:{max(0.0, 100 * values[i] / peak):.1f}%"></div></td><td class="v" style="font-family:'
         f'monospace;padding-left:4px">{values[i]:.4f}</td></tr>'
         for i in order)
     return (f'<div style="font-size:0.8em"><div style="margin:2px 0">{title}</div>'
@@ -226,11 +227,14 @@ def bars_html(labels: list[str], values: np.ndarray, css: str, title: str,
 
 class AttentionPanel:
     """Attention of one candidate's sequence: layer (each, mean, rollout) x head (each, mean),
-    word -> regions for a picked piece, the candidate -> words bars, and the whole matrix."""
+    word -> regions for a picked piece, the candidate -> words bars, and the whole matrix.
+    `explain_by` adds the "Explain by" dropdown (viewer/explain_views.py), whose views the page
+    passes to `show`."""
 
     def __init__(self, gui: viser.GuiApi, num_layers: int, num_heads: int,
-                 options: ViewOptions, on_change: Callable[[], None]):
+                 options: ViewOptions, on_change: Callable[[], None], explain_by: bool = False):
         self.options = options
+        self.method = gui.add_dropdown("Explain by", METHODS) if explain_by else None
         self.layer = gui.add_dropdown("Layer", [LAYERS_MEAN, LAYERS_ROLLOUT]
                                       + [f"layer {i}" for i in range(num_layers)])
         self.head = gui.add_dropdown("Head", [HEADS_MEAN] + [f"head {i}" for i in range(num_heads)])
@@ -242,8 +246,9 @@ class AttentionPanel:
         self.target_words = gui.add_html("")
         self.word_regions = gui.add_html("")
         self.quiet = False      # set while the server itself changes a dropdown
-        for handle in (self.layer, self.head, self.word):
-            handle.on_update(lambda _: self._read(on_change))
+        for handle in (self.layer, self.head, self.word, self.method):
+            if handle is not None:
+                handle.on_update(lambda _: self._read(on_change))
 
     def _read(self, on_change: Callable[[], None]) -> None:
         layer, head, word = self.layer.value, self.head.value, self.word.value
@@ -251,6 +256,8 @@ class AttentionPanel:
                               if layer == LAYERS_ROLLOUT else int(layer.split()[1]))
         self.options.head = "mean" if head == HEADS_MEAN else int(head.split()[1])
         self.options.word = None if word == NO_WORD else int(word.split(":")[0])
+        if self.method is not None:
+            self.options.method = self.method.value
         if not self.quiet:
             on_change()
 
@@ -271,31 +278,31 @@ class AttentionPanel:
         if not keep:
             self.options.word = None
 
-    def show(self, result: ScoreResult | None, candidate: int | None) -> None:
+    def show(self, result: ScoreResult | None, candidate: int | None,
+             views: ExplainedViews | None = None) -> None:
+        """`views`: what the Explain by method gives (default: attention's)."""
         if result is None or candidate is None:
             self.caption.content = text_html("<i>No scores yet: type an instruction.</i>")
             self.target_words.content = self.word_regions.content = ""
             self.matrix.image = BLANK
             return
-        views = attention_views(result, candidate, self.options)
-        layout, pieces, labels = result.layout, result.encoding.pieces, result.labels
+        views = views or attention_explained(result, candidate, self.options)
+        layout, labels = result.layout, result.labels
         self.caption.content = text_html(
             f"Candidate <b>region {candidate}</b> (p={result.probs[candidate]:.4f}) as the "
-            f"target; layer <b>{self.options.layer}</b>, head <b>{self.options.head}</b>. "
-            f"Bars are scaled to their max. Attention shows where tokens look, not why the "
-            f"model decided.")
-        self.target_words.content = bars_html(
-            [f"{i}: {p}" for i, p in enumerate(pieces)], views.target_words, "tdu-r2w",
-            f"region {candidate} ([TARGET]) &rarr; word pieces")
+            f"target; explained by <b>{views.method}</b>; layer <b>{self.options.layer}</b>, "
+            f"head <b>{self.options.head}</b>. Bars are scaled to their max. {views.note}")
+        self.target_words.content = bars_html(views.word_labels, views.target_words, "tdu-r2w",
+                                              views.words_title)
         if views.word_regions is None:
             self.word_regions.content = ('<div style="font-size:0.8em;color:#666">Pick a Word '
                                          'to tint the boxes by how much it attends to them '
                                          'and see word &rarr; regions.</div>')
         else:
-            w = self.options.word
+            shown = np.isfinite(views.word_regions)    # occlusion: not the candidate itself
             self.word_regions.content = bars_html(
-                labels[layout.context], views.word_regions, "tdu-w2r",
-                f"{esc(pieces[w])} (piece {w}) &rarr; regions, largest first", top=TOP_BARS)
+                [lab for lab, s in zip(labels[layout.context], shown, strict=True) if s],
+                views.word_regions[shown], "tdu-w2r", views.regions_title, top=TOP_BARS)
         self.matrix.image = heatmap(views.matrix, labels, labels,
                                     blocks=(layout.target, layout.context.start),
                                     highlight=layout.region(candidate))
@@ -303,7 +310,8 @@ class AttentionPanel:
 
 def page_frame(gui: viser.GuiApi, scene_api: viser.SceneApi, config: ModelConfig,
                options: ViewOptions, clicked: Callable, attention_changed: Callable,
-               controls_width: int) -> tuple[ImageView, AttentionPanel]:
+               controls_width: int, explain_by: bool = False
+               ) -> tuple[ImageView, AttentionPanel]:
     """What both modes' pages share: the picture in the middle, the mode's controls docked
     right (added to `gui` after this), the attention panel docked left."""
     image = ImageView(scene_api, clicked)
@@ -312,7 +320,7 @@ def page_frame(gui: viser.GuiApi, scene_api: viser.SceneApi, config: ModelConfig
     side = gui.add_panel()
     with side.add_tab("Attention"):
         attention = AttentionPanel(gui, config.num_layers, config.num_heads, options,
-                                   attention_changed)
+                                   attention_changed, explain_by)
     side.dock_left()
     side.set_width(430)
     return image, attention
