@@ -146,6 +146,17 @@ def test_screenshot_viewer_saves_the_page_with_the_scene(tmp_path):
     assert image.std() > 20      # a rendered page, not a blank one
 
 
+@pytest.mark.browser
+def test_screenshot_explain_saves_relevance_and_a_what_if(tmp_path):
+    shot = tmp_path / "explain.png"
+    out = script("screenshot_explain.py", "--out", shot, "--size", "900x600", cwd=tmp_path,
+                 timeout=180)
+    assert "masked '" in out and f"wrote {shot}" in out
+    image = cv2.imread(str(shot))
+    assert image.shape == (600, 900, 3)
+    assert image.std() > 20
+
+
 @pytest.mark.slow
 @pytest.mark.browser
 @pytest.mark.parametrize("name, says", [("screenshot_labelling.py", "model: "),
