@@ -149,13 +149,16 @@ def draw_sample(image: np.ndarray, boxes: np.ndarray, probs: np.ndarray, candida
 
 def tint_regions(image: np.ndarray, boxes: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Darken the image outside attended boxes and tint them with inferno by weight/max
-    (max over overlapping boxes), so 'where does this word look' reads at a glance."""
+    (max over overlapping boxes), so 'where does this word look' reads at a glance. The heat is
+    kept as 256 levels and looked up, in float32, so a redraw of a large picture stays cheap."""
     w = np.asarray(weights, dtype=np.float64)
     w = w / w.max() if w.max() > 0 else w
-    heat = np.zeros(image.shape[:2], dtype=np.float64)
-    for (x1, y1, x2, y2), v in zip(np.round(boxes).astype(int), w, strict=True):
-        heat[y1:y2, x1:x2] = np.maximum(heat[y1:y2, x1:x2], v)
-    tint = INFERNO[np.round(heat * 255).astype(np.uint8)].astype(np.float64)
-    shade = (0.3 + 0.7 * heat)[..., None]
-    out = image.astype(np.float64) * shade * 0.7 + tint * 0.3 * (heat[..., None] > 0)
+    level = np.zeros(image.shape[:2], dtype=np.uint8)
+    for (x1, y1, x2, y2), v in zip(np.round(boxes).astype(int),
+                                   np.round(np.clip(w, 0, 1) * 255).astype(np.uint8), strict=True):
+        np.maximum(level[y1:y2, x1:x2], v, out=level[y1:y2, x1:x2])
+    heat = np.arange(256) / 255
+    shade = ((0.3 + 0.7 * heat) * 0.7).astype(np.float32)
+    tint = (INFERNO * 0.3 * (heat > 0)[:, None]).astype(np.float32)
+    out = image * shade[level][..., None] + tint[level]
     return np.clip(out, 0, 255).astype(np.uint8)

@@ -1,8 +1,9 @@
 """The "What if" folder's numbers: every candidate's p after one edit of the input (a word
 masked or dropped, the selected box removed, or a second instruction), next to the p before.
 
-Each edit is scored by core_model/scoring/probes.py, so the new p's are those of a fresh
-`Scorer.score` of the edited input; a removed box has no new p.
+A hidden word is `Scorer.score` of the edited encoding (core_model/scoring/probes.py makes it),
+a removed box is scored as probes.score_edits removes a region, equal to a fresh score of the
+smaller scene; a removed box has no new p.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core_model import PreparedScene, Scorer, ScoreResult
-from core_model.scoring.probes import Edit, compare_instructions, score_edits
+from core_model.scoring.probes import Edit, compare_instructions, edited_encoding, score_edits
 
 TOP_ROWS = 15
 
@@ -31,9 +32,9 @@ def hide_word(scorer: Scorer, prepared: PreparedScene, result: ScoreResult, word
     words = result.encoding.words
     if not 0 <= word < len(words):
         raise IndexError(f"word {word} asked for; the instruction has {len(words)}")
-    new = score_edits(scorer, prepared, result.encoding, [Edit(words=frozenset({word}))],
-                      word_mode=mode)[0]
-    return WhatIf(f"{mode} \u201c{words[word].text}\u201d", result, new)
+    edited = edited_encoding(result.encoding, {word}, mode, scorer.tokenizer.mask_id)
+    return WhatIf(f"{mode} \u201c{words[word].text}\u201d", result,
+                  scorer.score(prepared, edited).probs)
 
 
 def drop_box(scorer: Scorer, prepared: PreparedScene, result: ScoreResult, k: int) -> WhatIf:
