@@ -47,10 +47,11 @@ def compose(image: np.ndarray, *strips: np.ndarray) -> np.ndarray:
     return np.concatenate(parts, axis=1)
 
 
-def attention_legend(height: int, shown: bool = True) -> np.ndarray:
-    """The attention colour bar (inferno, 0 to the max); blank when not `shown` but as wide, so
-    the canvas keeps its size while no word is picked."""
-    strip = legend(height, "attn", INFERNO, top_label="max")
+def attention_legend(height: int, shown: bool = True, title: str = "attn") -> np.ndarray:
+    """The box tint's colour bar (inferno, 0 to the max; `title`: what tints, attention by
+    default); blank when not `shown` but as wide, so the canvas keeps its size while no word is
+    picked."""
+    strip = legend(height, title, INFERNO, top_label="max")
     if not shown:
         strip[:] = 255
     return strip

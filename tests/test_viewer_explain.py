@@ -56,6 +56,8 @@ def test_relevance_bars_are_the_scorers_explanation(server, scorer, method, core
                        largest(want.regions(k, core)), atol=6e-5)
     caption = page.attention.caption.content
     assert "only the candidate's row" in caption and "matrix stays attention's" in caption
+    assert np.allclose(page.session.tint(), want.regions(k, core).clip(0), atol=1e-6)
+    assert page.session.tint_title == {"relevance": "relevance", "grad_input": "grad x in"}[core]
 
 
 def test_occlusion_bars_are_the_drop_in_p_when_each_word_or_region_goes(server, scorer):  # noqa: F811
@@ -70,6 +72,9 @@ def test_occlusion_bars_are_the_drop_in_p_when_each_word_or_region_goes(server, 
     assert np.allclose(bars(page.attention.word_regions.content),
                        largest(-regions.selected_delta), atol=6e-5)
     assert f"region {k}</td>" not in page.attention.word_regions.content   # its own is NaN
+    tint = page.session.tint()
+    assert tint[k] == 0 and np.allclose(np.delete(tint, k), np.delete(
+        (-regions.selected_delta).clip(0), k), atol=1e-6)
 
 
 def test_attention_and_rollout_keep_todays_bars(server, scorer):  # noqa: F811

@@ -24,6 +24,8 @@ from core_model.scoring.probes import occlude_regions, occlude_words
 from .state import LoadedScene, Session, ViewOptions
 
 METHODS = ("attention", "rollout", "relevance", "gradient x input", "occlusion")
+TINT_TITLES = dict(zip(METHODS, ("attn", "rollout", "relevance", "grad x in", "p drop"),
+                       strict=True))
 _CORE_METHOD = {"relevance": "relevance", "gradient x input": "grad_input"}
 
 
@@ -124,6 +126,10 @@ class ExplainSession(Session):
         loaded = super().load(scene, name, examples)
         self.explainer.clear()
         return loaded
+
+    @property
+    def tint_title(self) -> str:
+        return TINT_TITLES.get(self.options.method, "attn")
 
     def explained(self) -> ExplainedViews | None:
         """The selected candidate's views (None before scores)."""

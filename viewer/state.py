@@ -176,6 +176,8 @@ class Session:
             return None
         return attention_views(self.result, self.selected, self.options).word_regions
 
+    tint_title = "attn"                  # the tint legend's title
+
     def canvas(self) -> np.ndarray:
         """The picture: boxes coloured by p, tinted by the picked word's attention, legends."""
         ld, opts = self.loaded, self.options
@@ -194,4 +196,5 @@ class Session:
                            note=None if probs is None
                            else nothing_above(self.result, opts.threshold))
         return compose(drawn, legend(ld.display.height, "p(target)", marker=opts.threshold),
-                       attention_legend(ld.display.height, shown=weights is not None))
+                       attention_legend(ld.display.height, shown=weights is not None,
+                                        title=self.tint_title))

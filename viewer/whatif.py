@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core_model import PreparedScene, Scorer, ScoreResult
-from core_model.scoring.probes import Edit, compare_instructions, edited_encoding, score_edits
+from core_model.scoring.probes import Edit, edited_encoding, score_edits
 
 TOP_ROWS = 15
 
@@ -45,9 +45,10 @@ def drop_box(scorer: Scorer, prepared: PreparedScene, result: ScoreResult, k: in
 
 def other_instruction(scorer: Scorer, prepared: PreparedScene, result: ScoreResult,
                       text: str) -> WhatIf:
-    """The same scene under a second instruction (TokenizerError when it cannot be read)."""
-    comparison = compare_instructions(scorer, prepared, result.encoding, text)
-    return WhatIf(f"\u201c{comparison.b.instruction}\u201d instead", result, comparison.b.probs)
+    """The same scene under a second instruction (TokenizerError when it cannot be read): the
+    second half of probes.compare_instructions, the first being the page's own scores."""
+    other = scorer.score(prepared, text)
+    return WhatIf(f"\u201c{other.instruction}\u201d instead", result, other.probs)
 
 
 def change_colour(delta: float) -> str:
