@@ -51,7 +51,7 @@ def main() -> None:
             wait_until(lambda: tab.session.result is not None and tab.session.instruction == text,
                        timeout=10)       # the debounced rescore
             for name, option in (("Explain by", "relevance"),
-                                 ("Hide word", f"{words.index(word)}: {word}")):
+                                 ("Take out", f"{words.index(word)}: {word}")):
                 page.get_by_label(name, exact=True).click()
                 page.get_by_role("option", name=option, exact=True).click()
             page.locator("table.tdu-whatif").wait_for(timeout=30_000)

@@ -37,7 +37,7 @@ def test_relevance_then_a_masked_word_show_the_scorers_numbers(browser, app, sco
     assert "only the candidate's row" in page.content()
 
     word = [w.text for w in scorer.encode(FIRST).words].index("red")
-    choose(page, "Hide word", f"{word}: red")
+    choose(page, "Take out", f"{word}: red")
     old = scorer.score(prepared, FIRST)
     new = scorer.score(prepared, edited_encoding(scorer.encode(FIRST), {word}, "mask",
                                                  scorer.tokenizer.mask_id)).probs

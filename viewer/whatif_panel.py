@@ -21,8 +21,8 @@ class WhatIfPanel:
     def __init__(self, gui: viser.GuiApi, on_ask: Ask):
         self.on_ask = on_ask
         with gui.add_folder("What if"):
-            self.word = gui.add_dropdown("Hide word", [NO_WORD])
-            self.mode = gui.add_dropdown("Hidden as", WORD_MODES)
+            self.word = gui.add_dropdown("Take out", [NO_WORD])
+            self.mode = gui.add_dropdown("Taken out by", WORD_MODES)
             self.drop = gui.add_button("Drop the selected box")
             self.other = gui.add_text("Second instruction", "")
             self.compare = gui.add_button("Score it side by side")
