@@ -59,9 +59,12 @@ def tiny_run(work, data) -> Path:
     return out
 
 
-@pytest.mark.parametrize("name", sorted(p.name for p in SCRIPTS.glob("*.py")))
+@pytest.mark.parametrize("name", sorted(p.name for p in SCRIPTS.glob("*.py")
+                                         if '__name__ == "__main__"' in p.read_text()))
 def test_every_script_explains_itself(name, tmp_path):
-    """`--help` imports the script and everything it imports, and describes it."""
+    """`--help` imports the script and everything it imports, and describes it
+    (scripts/browser_shot.py is the screenshot scripts' shared module, not a script: their
+    --help imports it)."""
     out = script(name, "--help", cwd=tmp_path)
     first = (SCRIPTS / name).read_text().split('"""')[1].splitlines()[0]
     assert out.startswith(f"usage: {name}"), out
