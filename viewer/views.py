@@ -15,9 +15,9 @@ import viser
 
 from core_model import ModelConfig, ScoreResult
 from core_model.model.tokenizer import Encoding
-from drawing.heatmap import heatmap
 
 from .display import screen_to_plane
+from .figures import EMPTY_FIGURE, head_grid_figure, matrix_figure
 from .state import ViewOptions, attention_views
 
 IMAGE_HEIGHT = 3.0   # world units of the image mesh; its width follows the aspect ratio
@@ -224,9 +224,14 @@ def bars_html(labels: list[str], values: np.ndarray, css: str, title: str,
             f'{more}</div>')
 
 
+# viser 1.1 sizes a plotly element to height = aspect x width (its docstring says width/height)
+MATRIX_ASPECT = 1.15          # taller than wide: the column labels take the top
+
+
 class AttentionPanel:
     """Attention of one candidate's sequence: layer (each, mean, rollout) x head (each, mean),
-    word -> regions for a picked piece, the candidate -> words bars, and the whole matrix."""
+    word -> regions for a picked piece, the candidate -> words bars, the whole matrix (values
+    on hover, zoom) and every layer x head as a small map, with buttons that select one."""
 
     def __init__(self, gui: viser.GuiApi, num_layers: int, num_heads: int,
                  options: ViewOptions, on_change: Callable[[], None]):
@@ -237,13 +242,34 @@ class AttentionPanel:
         # no hint: viser shows it as a tooltip above the dropdown, over Head
         self.word = gui.add_dropdown("Word", [NO_WORD])
         self.caption = gui.add_html("")
-        self.matrix = gui.add_image(BLANK, label="attention matrix: rows attend to columns, "
-                                    "colour scaled to its max", format="png")
+        gui.add_html(text_html("Attention matrix: rows attend to columns, colour scaled to "
+                               "its max. Hover for values; drag to zoom, double-click to "
+                               "reset."))
+        self.matrix = gui.add_plotly(EMPTY_FIGURE, aspect=MATRIX_ASPECT)
         self.target_words = gui.add_html("")
         self.word_regions = gui.add_html("")
+        with gui.add_folder("Every layer x head", expand_by_default=False):
+            gui.add_html(text_html("bertviz's model view of this candidate's sequence, each "
+                                   "map scaled to its max; a button selects that layer and "
+                                   "head."))
+            self.grid = gui.add_plotly(EMPTY_FIGURE, aspect=num_layers / max(num_heads, 1))
+            for i in range(num_layers):
+                pick = gui.add_button_group(f"layer {i}", [f"head {h}" for h in range(num_heads)])
+                pick.on_click(lambda e, i=i: self.select(i, int(e.target.value.split()[1]),
+                                                         on_change))
         self.quiet = False      # set while the server itself changes a dropdown
         for handle in (self.layer, self.head, self.word):
             handle.on_update(lambda _: self._read(on_change))
+
+    def select(self, layer: int, head: int, on_change: Callable[[], None]) -> None:
+        """Show one layer and head (a grid button): both dropdowns change, the page redraws
+        once."""
+        self.quiet = True
+        try:
+            self.layer.value, self.head.value = f"layer {layer}", f"head {head}"
+        finally:
+            self.quiet = False
+        self._read(on_change)
 
     def _read(self, on_change: Callable[[], None]) -> None:
         layer, head, word = self.layer.value, self.head.value, self.word.value
@@ -275,7 +301,7 @@ class AttentionPanel:
         if result is None or candidate is None:
             self.caption.content = text_html("<i>No scores yet: type an instruction.</i>")
             self.target_words.content = self.word_regions.content = ""
-            self.matrix.image = BLANK
+            self.matrix.figure = self.grid.figure = EMPTY_FIGURE
             return
         views = attention_views(result, candidate, self.options)
         layout, pieces, labels = result.layout, result.encoding.pieces, result.labels
@@ -296,16 +322,19 @@ class AttentionPanel:
             self.word_regions.content = bars_html(
                 labels[layout.context], views.word_regions, "tdu-w2r",
                 f"{esc(pieces[w])} (piece {w}) &rarr; regions, largest first", top=TOP_BARS)
-        self.matrix.image = heatmap(views.matrix, labels, labels,
-                                    blocks=(layout.target, layout.context.start),
-                                    highlight=layout.region(candidate))
+        self.matrix.figure = matrix_figure(views.matrix, labels,
+                                           blocks=(layout.target, layout.context.start),
+                                           highlight=layout.region(candidate))
+        self.grid.figure = head_grid_figure(result.attention_of(candidate), labels)
 
 
 def page_frame(gui: viser.GuiApi, scene_api: viser.SceneApi, config: ModelConfig,
                options: ViewOptions, clicked: Callable, attention_changed: Callable,
                controls_width: int) -> tuple[ImageView, AttentionPanel]:
-    """What both modes' pages share: the picture in the middle, the mode's controls docked
-    right (added to `gui` after this), the attention panel docked left."""
+    """What every mode's page shares: the mode's controls (added to `gui` after this) and
+    below them the attention panel, in one column docked right, so the picture gets the rest
+    of the window (a left dock left it about 530 x 420 px of 1600 x 1000). The column's
+    minimize control folds it away; the split between the two panels can be dragged."""
     image = ImageView(scene_api, clicked)
     gui.main_panel.dock_right()
     gui.main_panel.set_width(controls_width)
@@ -313,6 +342,5 @@ def page_frame(gui: viser.GuiApi, scene_api: viser.SceneApi, config: ModelConfig
     with side.add_tab("Attention"):
         attention = AttentionPanel(gui, config.num_layers, config.num_heads, options,
                                    attention_changed)
-    side.dock_left()
-    side.set_width(430)
+    side.dock_below(gui.main_panel)
     return image, attention
