@@ -34,7 +34,7 @@ def test_matrix_figure_shows_attention_views_under_the_sequence_labels(result, l
     assert list(trace.x) == list(trace.y) == names
     assert result.labels.count("the") == 2 and len(set(names)) == len(names)   # none merged
     assert fig.layout.xaxis.type == fig.layout.yaxis.type == "category"
-    assert trace.hovertemplate == "%{y} &rarr; %{x}<br>%{z:.4f}<extra></extra>"
+    assert trace.hovertemplate == "%{y} → %{x}<br>%{z:.4f}<extra></extra>"
     j = layout.region(k)
     assert trace.zmax == pytest.approx(views.matrix.max())
     highlight = [s for s in fig.layout.shapes if s.type == "rect"]
@@ -51,7 +51,7 @@ def test_head_grid_has_a_map_per_layer_and_head_in_reading_order(result, scorer)
         i, h = divmod(n, heads)
         want = attention_views(result, k, ViewOptions(layer=i, head=h)).matrix
         np.testing.assert_allclose(np.array(trace.z), want, atol=10 ** -DIGITS)
-        assert trace.hovertemplate.startswith(f"layer {i}, head {h}<br>%{{y}} &rarr; %{{x}}")
+        assert trace.hovertemplate.startswith(f"layer {i}, head {h}<br>%{{y}} → %{{x}}")
         assert list(trace.x) == list(trace.y) == positions(result.labels)
         assert trace.zmax == pytest.approx(want.max())    # each map scaled to its own max
 

@@ -46,7 +46,7 @@ def matrix_figure(matrix: np.ndarray, labels: list[str], *, blocks: tuple[int, .
     fig = go.Figure(go.Heatmap(
         z=np.round(m, DIGITS), x=names, y=names, colorscale=COLOURS, zmin=0,
         zmax=max(float(m.max()), 1e-12),
-        hovertemplate="%{y} &rarr; %{x}<br>%{z:.4f}<extra></extra>",
+        hovertemplate="%{y} → %{x}<br>%{z:.4f}<extra></extra>",
         colorbar=dict(thickness=10, len=0.8, tickfont=dict(size=TICK_FONT))))
     lines = [dict(type="line", x0=b - 0.5, x1=b - 0.5, y0=-0.5, y1=n - 0.5) for b in blocks]
     lines += [dict(type="line", y0=b - 0.5, y1=b - 0.5, x0=-0.5, x1=n - 0.5) for b in blocks]
@@ -79,7 +79,7 @@ def head_grid_figure(maps: np.ndarray, labels: list[str]) -> go.Figure:
             fig.add_trace(go.Heatmap(
                 z=np.round(m, DIGITS), x=names, y=names, colorscale=COLOURS, zmin=0,
                 zmax=max(float(m.max()), 1e-12), showscale=False,
-                hovertemplate=f"layer {i}, head {h}<br>%{{y}} &rarr; %{{x}}<br>%{{z:.4f}}"
+                hovertemplate=f"layer {i}, head {h}<br>%{{y}} → %{{x}}<br>%{{z:.4f}}"
                               "<extra></extra>"),
                 row=i + 1, col=h + 1)
     fig.update_xaxes(showticklabels=False, showgrid=False, zeroline=False)
