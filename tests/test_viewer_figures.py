@@ -4,7 +4,7 @@ numbers attention_views gives, under the sequence's labels."""
 import numpy as np
 import pytest
 
-from viewer.figures import DIGITS, head_grid_figure, matrix_figure, positions
+from viewer.figures import head_grid_figure, matrix_figure, positions
 from viewer.state import Session, ViewOptions, attention_views
 
 from .test_viewer import checkpoint, scorer, small_scene  # noqa: F401  (module fixtures)
@@ -28,7 +28,7 @@ def test_matrix_figure_shows_attention_views_under_the_sequence_labels(result, l
                         blocks=(layout.target, layout.context.start),
                         highlight=layout.region(k))
     (trace,) = fig.data
-    np.testing.assert_allclose(np.array(trace.z), views.matrix, atol=10 ** -DIGITS)
+    np.testing.assert_allclose(np.array(trace.z), views.matrix, atol=1e-6)
     names = positions(result.labels)
     assert names == [f"{i}: {label}" for i, label in enumerate(result.labels)]
     assert list(trace.x) == list(trace.y) == names
@@ -37,6 +37,7 @@ def test_matrix_figure_shows_attention_views_under_the_sequence_labels(result, l
     assert trace.hovertemplate == "%{y} → %{x}<br>%{z:.4f}<extra></extra>"
     j = layout.region(k)
     assert trace.zmax == pytest.approx(views.matrix.max())
+    assert list(fig.layout.yaxis.range) == [len(names) - 0.5, -0.5]   # row 0 on top
     highlight = [s for s in fig.layout.shapes if s.type == "rect"]
     assert [(s.x0, s.x1) for s in highlight] == [(j - 0.5, j + 0.5)]
 
@@ -50,9 +51,14 @@ def test_head_grid_has_a_map_per_layer_and_head_in_reading_order(result, scorer)
     for n, trace in enumerate(fig.data):
         i, h = divmod(n, heads)
         want = attention_views(result, k, ViewOptions(layer=i, head=h)).matrix
-        np.testing.assert_allclose(np.array(trace.z), want, atol=10 ** -DIGITS)
+        np.testing.assert_allclose(np.array(trace.z), want, atol=1e-6)
         assert trace.hovertemplate.startswith(f"layer {i}, head {h}<br>%{{y}} → %{{x}}")
         assert list(trace.x) == list(trace.y) == positions(result.labels)
+        x, y = fig.layout[trace.xaxis.replace("x", "xaxis")], \
+            fig.layout[trace.yaxis.replace("y", "yaxis")]
+        assert x.domain[0] == pytest.approx(h / heads, abs=0.03)         # heads left to right
+        assert y.domain[1] == pytest.approx(1 - i / layers, abs=0.03)    # layers top down
+        assert list(y.range) == [len(result.labels) - 0.5, -0.5]
         assert trace.zmax == pytest.approx(want.max())    # each map scaled to its own max
 
 

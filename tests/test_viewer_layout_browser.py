@@ -44,10 +44,15 @@ def picture_on_screen(page, tab) -> tuple[dict, tuple[float, float, float, float
 @pytest.mark.parametrize("width, height", [(1600, 1000), (1280, 720)])
 def test_the_picture_fills_the_canvas_and_is_wholly_visible(browser, app, width, height):  # noqa: F811
     page, tab = open_at(browser, app, width, height)
-    canvas = page.locator("canvas").first.bounding_box()
-    # the camera was fitted to this canvas's shape (app.py refits when it changes)
-    assert wait_for(lambda: abs(float(tab.camera.aspect) - canvas["width"] / canvas["height"])
-                    < 0.02 and abs(tab.fitted_aspect - float(tab.camera.aspect)) < 0.02)
+
+    def fitted() -> bool:
+        """The camera was fitted to the canvas's present shape (app.py refits when it
+        changes; the docks settle after the first rows show)."""
+        box = page.locator("canvas").first.bounding_box()
+        aspect = float(tab.camera.aspect)
+        return abs(aspect - box["width"] / box["height"]) < 0.02 \
+            and abs(tab.fitted_aspect - aspect) < 0.02
+    assert wait_for(fitted, timeout=30)
     canvas, (x, y, w, h) = picture_on_screen(page, tab)
     # the left-docked attention panel left 752 x 486 px of 1600 x 1000, 444 x 287 of 1280 x 720
     assert canvas["width"] >= 0.65 * width
@@ -69,20 +74,22 @@ def test_matrix_hover_names_row_column_and_value_and_a_grid_button_selects(
     assert wait_for(lambda: page.evaluate("e => e.data && e.data[0].y.length", plot.element_handle())
                     == len(labels))
     i, j = result.layout.target, result.layout.region(k)
-    # the centre of cell (i, j) on screen, from plotly's own axes
-    x, y = page.evaluate("([e, i, j]) => { const l = e._fullLayout, b = e.getBoundingClientRect();"
-                         " return [b.x + l.xaxis._offset + l.xaxis.l2p(j),"
-                         " b.y + l.yaxis._offset + l.yaxis.l2p(i)]; }",
-                         [plot.element_handle(), i, j])
     value = attention_views(result, k, tab.session.options).matrix[i, j]
+    cell = f"{i}: {labels[i]} → {j}: {labels[j]}"
     hover = page.locator(".hoverlayer .hovertext")
 
-    def hovered() -> str:
-        """The hover text over the cell; the pointer comes anew, as a redraw drops it."""
+    def hovered() -> str | None:
+        """The hover text once the pointer is over cell (i, j), placed by plotly's own axes
+        each time: the panel may still settle and a redraw drops the hover."""
+        x, y = page.evaluate("([e, i, j]) => { const l = e._fullLayout, "
+                             "b = e.getBoundingClientRect(); return [b.x + l.xaxis._offset + "
+                             "l.xaxis.l2p(j), b.y + l.yaxis._offset + l.yaxis.l2p(i)]; }",
+                             [plot.element_handle(), i, j])
         page.mouse.move(x - 40, y - 40)
         page.mouse.move(x, y)
-        return " ".join(hover.all_text_contents())
-    text = wait_for(lambda: f"{i}: {labels[i]} → {j}: {labels[j]}" in hovered() and hovered())
+        text = " ".join(hover.all_text_contents())
+        return text if cell in text else None
+    text = wait_for(hovered)
     assert text, hover.all_text_contents()
     assert f"{value:.4f}" in text
 

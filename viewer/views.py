@@ -257,6 +257,7 @@ class AttentionPanel:
                 pick = gui.add_button_group(f"layer {i}", [f"head {h}" for h in range(num_heads)])
                 pick.on_click(lambda e, i=i: self.select(i, int(e.target.value.split()[1]),
                                                          on_change))
+        self.grid_of: tuple[ScoreResult, int] | None = None   # what the grid shows
         self.quiet = False      # set while the server itself changes a dropdown
         for handle in (self.layer, self.head, self.word):
             handle.on_update(lambda _: self._read(on_change))
@@ -302,6 +303,7 @@ class AttentionPanel:
             self.caption.content = text_html("<i>No scores yet: type an instruction.</i>")
             self.target_words.content = self.word_regions.content = ""
             self.matrix.figure = self.grid.figure = EMPTY_FIGURE
+            self.grid_of = None
             return
         views = attention_views(result, candidate, self.options)
         layout, pieces, labels = result.layout, result.encoding.pieces, result.labels
@@ -325,7 +327,10 @@ class AttentionPanel:
         self.matrix.figure = matrix_figure(views.matrix, labels,
                                            blocks=(layout.target, layout.context.start),
                                            highlight=layout.region(candidate))
-        self.grid.figure = head_grid_figure(result.attention_of(candidate), labels)
+        shown = self.grid_of
+        if shown is None or shown[0] is not result or shown[1] != candidate:
+            self.grid_of = (result, candidate)      # the grid ignores layer, head and word
+            self.grid.figure = head_grid_figure(result.attention_of(candidate), labels)
 
 
 def page_frame(gui: viser.GuiApi, scene_api: viser.SceneApi, config: ModelConfig,
