@@ -37,7 +37,8 @@ def free_port() -> int:
 
 def add_browser_args(parser: argparse.ArgumentParser, out: str) -> None:
     parser.add_argument("--out", default=out)
-    parser.add_argument("--size", default="1800x1000", help="browser window, WIDTHxHEIGHT")
+    parser.add_argument("--size", default="1600x1000",
+                        help="browser window, WIDTHxHEIGHT (the docs' shots: 1600x1000)")
     parser.add_argument("--chromium", default="/usr/bin/chromium")
 
 

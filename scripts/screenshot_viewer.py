@@ -1,8 +1,10 @@
 """Open tdu-viewer in headless Chromium, type an instruction, pick a word, save a screenshot.
 
-Makes docs/viewer.png (the README's picture); also handy to see a scene without a desktop.
+Makes docs/viewer.png (the README's picture) and docs/viewer-1280.png (a smaller window); also
+handy to see a scene without a desktop.
 
-    python scripts/screenshot_viewer.py --out docs/viewer.png
+    python scripts/screenshot_viewer.py --size 1600x1000 --out docs/viewer.png
+    python scripts/screenshot_viewer.py --size 1280x720 --out docs/viewer-1280.png
     python scripts/screenshot_viewer.py --image photo.png --regions boxes.json --out shot.png
 """
 

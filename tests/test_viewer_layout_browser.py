@@ -41,18 +41,19 @@ def picture_on_screen(page, tab) -> tuple[dict, tuple[float, float, float, float
     return canvas, (cx - w / 2, cy - h / 2, w, h)
 
 
+def fitted(page, tab) -> bool:
+    """The camera was fitted to the canvas's present shape (app.py refits when it changes; the
+    docks settle after the first rows show)."""
+    box = page.locator("canvas").first.bounding_box()
+    aspect = float(tab.camera.aspect)
+    return abs(aspect - box["width"] / box["height"]) < 0.02 \
+        and abs(tab.fitted_aspect - aspect) < 0.02
+
+
 @pytest.mark.parametrize("width, height", [(1600, 1000), (1280, 720)])
 def test_the_picture_fills_the_canvas_and_is_wholly_visible(browser, app, width, height):  # noqa: F811
     page, tab = open_at(browser, app, width, height)
-
-    def fitted() -> bool:
-        """The camera was fitted to the canvas's present shape (app.py refits when it
-        changes; the docks settle after the first rows show)."""
-        box = page.locator("canvas").first.bounding_box()
-        aspect = float(tab.camera.aspect)
-        return abs(aspect - box["width"] / box["height"]) < 0.02 \
-            and abs(tab.fitted_aspect - aspect) < 0.02
-    assert wait_for(fitted, timeout=30)
+    assert wait_for(lambda: fitted(page, tab), timeout=30)
     canvas, (x, y, w, h) = picture_on_screen(page, tab)
     # the left-docked attention panel left 752 x 486 px of 1600 x 1000, 444 x 287 of 1280 x 720
     assert canvas["width"] >= 0.65 * width
@@ -60,6 +61,19 @@ def test_the_picture_fills_the_canvas_and_is_wholly_visible(browser, app, width,
     assert max(w / canvas["width"], h / canvas["height"]) >= 0.9     # fills one side
     assert w / h == pytest.approx(tab.image.size[0] / tab.image.size[1], rel=1e-6)
     assert canvas["x"] <= x and x + w <= canvas["x"] + canvas["width"]
+    assert canvas["y"] <= y and y + h <= canvas["y"] + canvas["height"]
+    page.context.close()
+
+
+def test_collapsing_the_panel_column_gives_the_picture_the_window(browser, app):  # noqa: F811
+    page, tab = open_at(browser, app, 1280, 720)
+    assert wait_for(lambda: fitted(page, tab), timeout=30)
+    _, (_, _, before, _) = picture_on_screen(page, tab)
+    page.get_by_role("button", name="Collapse panel area").click()
+    assert wait_for(lambda: page.locator("canvas").first.bounding_box()["width"] >= 1200)
+    assert wait_for(lambda: fitted(page, tab), timeout=30)
+    canvas, (x, y, w, h) = picture_on_screen(page, tab)
+    assert w >= 1.2 * before and canvas["x"] <= x and x + w <= canvas["x"] + canvas["width"]
     assert canvas["y"] <= y and y + h <= canvas["y"] + canvas["height"]
     page.context.close()
 
@@ -91,6 +105,8 @@ def test_matrix_hover_names_row_column_and_value_and_a_grid_button_selects(
         return text if cell in text else None
     text = wait_for(hovered)
     assert text, hover.all_text_contents()
+    assert page.locator(".modebar-btn[data-title='Zoom in']").count() >= 1   # the modebar shows
+    assert page.locator(".modebar-btn[data-title='Share chart...']").count() == 0  # no upload
     assert f"{value:.4f}" in text
 
     page.get_by_text("Every layer x head", exact=True).click()

@@ -16,6 +16,10 @@ HIGHLIGHT_LINE = "rgb(80,255,80)"
 TICK_FONT = 9
 GAP = 0.02                  # between the grid's maps, in fractions of the figure
 # z travels as float32 (plotly sends arrays base64-encoded): half the bytes, ample for colours
+# plotly's modebar offers "Share chart...", an upload to Plotly Cloud: never from this page,
+# which serves local scenes only (viewer/app.py also turns viser's share tunnel off)
+PLOTLY_CONFIG = {"displaylogo": False, "showSendToCloud": False,
+                 "modeBarButtonsToRemove": ["sendChartToCloud"]}
 EMPTY_FIGURE = go.Figure(layout=dict(margin=dict(l=4, r=4, t=4, b=4),
                                      xaxis=dict(visible=False), yaxis=dict(visible=False)))
 

@@ -17,7 +17,7 @@ from core_model import ModelConfig, ScoreResult
 from core_model.model.tokenizer import Encoding
 
 from .display import screen_to_plane
-from .figures import EMPTY_FIGURE, head_grid_figure, matrix_figure
+from .figures import EMPTY_FIGURE, PLOTLY_CONFIG, head_grid_figure, matrix_figure
 from .state import ViewOptions, attention_views
 
 IMAGE_HEIGHT = 3.0   # world units of the image mesh; its width follows the aspect ratio
@@ -245,14 +245,15 @@ class AttentionPanel:
         gui.add_html(text_html("Attention matrix: rows attend to columns, colour scaled to "
                                "its max. Hover for values; drag to zoom, double-click to "
                                "reset."))
-        self.matrix = gui.add_plotly(EMPTY_FIGURE, aspect=MATRIX_ASPECT)
+        self.matrix = gui.add_plotly(EMPTY_FIGURE, config=PLOTLY_CONFIG, aspect=MATRIX_ASPECT)
         self.target_words = gui.add_html("")
         self.word_regions = gui.add_html("")
         with gui.add_folder("Every layer x head", expand_by_default=False):
             gui.add_html(text_html("bertviz's model view of this candidate's sequence, each "
                                    "map scaled to its max; a button selects that layer and "
                                    "head."))
-            self.grid = gui.add_plotly(EMPTY_FIGURE, aspect=num_layers / max(num_heads, 1))
+            self.grid = gui.add_plotly(EMPTY_FIGURE, config=PLOTLY_CONFIG,
+                                       aspect=num_layers / max(num_heads, 1))
             for i in range(num_layers):
                 pick = gui.add_button_group(f"layer {i}", [f"head {h}" for h in range(num_heads)])
                 pick.on_click(lambda e, i=i: self.select(i, int(e.target.value.split()[1]),
