@@ -2,6 +2,8 @@
 the attention matrix renders as a plotly heatmap whose hover names row, column and value, and a
 layer x head grid button selects that layer and head."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -88,28 +90,33 @@ def test_matrix_hover_names_row_column_and_value_and_a_grid_button_selects(
     assert wait_for(lambda: page.evaluate("e => e.data && e.data[0].y.length", plot.element_handle())
                     == len(labels))
     i, j = result.layout.target, result.layout.region(k)
-    value = attention_views(result, k, tab.session.options).matrix[i, j]
-    cell = f"{i}: {labels[i]} → {j}: {labels[j]}"
+    matrix = attention_views(result, k, tab.session.options).matrix
     hover = page.locator(".hoverlayer .hovertext")
+    shown = re.compile(r"^(\d+): (.+) → (\d+): (.+)\n([\d.]+)$")
 
-    def hovered() -> str | None:
-        """The hover text once the pointer is over cell (i, j), placed by plotly's own axes
-        each time: the panel may still settle and a redraw drops the hover."""
+    def hovered() -> re.Match | None:
+        """The hover text once the pointer is over a cell near (i, j), placed by plotly's own
+        axes each time (the panel may still settle, and a redraw drops the hover)."""
         x, y = page.evaluate("([e, i, j]) => { const l = e._fullLayout, "
                              "b = e.getBoundingClientRect(); return [b.x + l.xaxis._offset + "
                              "l.xaxis.l2p(j), b.y + l.yaxis._offset + l.yaxis.l2p(i)]; }",
                              [plot.element_handle(), i, j])
         page.mouse.move(x - 40, y - 40)
         page.mouse.move(x, y)
-        text = " ".join(hover.all_text_contents())
-        return text if cell in text else None
-    text = wait_for(hovered)
-    assert text, hover.all_text_contents()
+        lines = hover.locator("tspan.line").all_text_contents()   # plotly's <br>
+        return shown.search("\n".join(t.strip() for t in lines))
+    found = wait_for(hovered)
+    assert found, hover.all_text_contents()
+    r, c = int(found[1]), int(found[3])          # the cell the pointer is on
+    assert (found[2], found[4].strip()) == (labels[r], labels[c])
+    assert found[5] == f"{matrix[r, c]:.4f}"
     assert page.locator(".modebar-btn[data-title='Zoom in']").count() >= 1   # the modebar shows
     assert page.locator(".modebar-btn[data-title='Share chart...']").count() == 0  # no upload
-    assert f"{value:.4f}" in text
 
     page.get_by_text("Every layer x head", exact=True).click()
+    assert tab.attention.grid_of is None              # not drawn until asked for
+    page.get_by_text("Draw the grid", exact=True).click()
+    assert wait_for(lambda: tab.attention.grid_on.value and tab.attention.grid_of is not None)
     grid = page.locator(".js-plotly-plot").nth(1)
     grid.wait_for(timeout=30_000)
     cells = scorer.config.num_layers * scorer.config.num_heads

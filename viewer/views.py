@@ -256,6 +256,9 @@ class AttentionPanel:
             gui.add_html(text_html("bertviz's model view of this candidate's sequence, each "
                                    "map scaled to its max; a button selects that layer and "
                                    "head."))
+            # off by default: the maps cost about 60 ms a rescore for the demo model and
+            # grow with layers x heads (0.8 s for 12 x 12), too much for every typed key
+            self.grid_on = gui.add_checkbox("Draw the grid", False)
             self.grid = gui.add_plotly(EMPTY_FIGURE, config=PLOTLY_CONFIG,
                                        aspect=num_layers / max(num_heads, 1))
             for i in range(num_layers):
@@ -263,6 +266,8 @@ class AttentionPanel:
                 pick.on_click(lambda e, i=i: self.select(i, int(e.target.value.split()[1]),
                                                          on_change))
         self.grid_of: tuple[ScoreResult, int] | None = None   # what the grid shows
+        self.shown: tuple[ScoreResult, int] | None = None     # what the panel shows
+        self.grid_on.on_update(lambda _: self._draw_grid())
         self.quiet = False      # set while the server itself changes a dropdown
         for handle in (self.layer, self.head, self.word, self.method):
             if handle is not None:
@@ -313,7 +318,7 @@ class AttentionPanel:
             self.caption.content = text_html("<i>No scores yet: type an instruction.</i>")
             self.target_words.content = self.word_regions.content = ""
             self.matrix.figure = self.grid.figure = EMPTY_FIGURE
-            self.grid_of = None
+            self.grid_of = self.shown = None
             return
         views = views or attention_explained(result, candidate, self.options)
         layout, labels = result.layout, result.labels
@@ -335,10 +340,18 @@ class AttentionPanel:
         self.matrix.figure = matrix_figure(views.matrix, labels,
                                            blocks=(layout.target, layout.context.start),
                                            highlight=layout.region(candidate))
-        cached = self.grid_of
-        if cached is None or cached[0] is not result or cached[1] != candidate:
-            self.grid_of = (result, candidate)      # the grid ignores layer, head and word
-            self.grid.figure = head_grid_figure(result.attention_of(candidate), labels)
+        self.shown = (result, candidate)
+        self._draw_grid()
+
+    def _draw_grid(self) -> None:
+        """The layer x head maps of the shown candidate, when asked for and not drawn yet (the
+        grid ignores layer, head and word)."""
+        drawn, shown = self.grid_of, self.shown
+        if not self.grid_on.value or shown is None or (
+                drawn is not None and drawn[0] is shown[0] and drawn[1] == shown[1]):
+            return
+        result, candidate = self.grid_of = self.shown
+        self.grid.figure = head_grid_figure(result.attention_of(candidate), result.labels)
 
 
 def page_frame(gui: viser.GuiApi, scene_api: viser.SceneApi, config: ModelConfig,
