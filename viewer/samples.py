@@ -52,13 +52,7 @@ class DataSource:
 
     def scene(self, prediction: Prediction, image: np.ndarray | None = None) -> Scene:
         """The scene the prediction scored: the image and every detector region."""
-        record = self.dataset.records[prediction.image_file]
-        regions = self.dataset.regions[prediction.image_file]
-        features = (regions.inputs if self.dataset.config.region_features == "precomputed"
-                    else None)
-        return Scene(boxes=regions.boxes, features=features, width=record.width,
-                     height=record.height,
-                     image=load_image(record.image_path) if image is None else image)
+        return self.dataset.scene(prediction.image_file, image)
 
     def image(self, image_file: str) -> np.ndarray:
         """One image of the split, decoded (the grid's tiles crop it)."""

@@ -1,5 +1,7 @@
-"""`tdu eval`: accuracy, the Table IV confusion matrix, accuracy by instruction kind, and one
-JSON line per sample for the viewer and recordings."""
+"""`tdu eval`: accuracy, the Table IV confusion matrix, accuracy by instruction kind, one JSON
+line per sample for the viewer and recordings, and the top-1 (referring) metric with one JSON
+line per (image, instruction) for `tdu compare` (`--no-top1` skips it: the paper's metric
+alone, as it was printed before)."""
 
 from __future__ import annotations
 
@@ -21,6 +23,8 @@ from ..scoring.evaluate import (
     predict,
 )
 from ..scoring.predictions import predictions_of, write_predictions
+from ..scoring.referring import format_summary, score_scenes, summarize, write_scenes
+from ..scoring.scorer import Scorer
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -37,6 +41,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="where to write the per-sample JSON lines (default: "
                         "CHECKPOINT/predictions-SPLIT.jsonl; for the shipped demo model, "
                         "./predictions-SPLIT.jsonl, so the package folder stays as installed)")
+    p.add_argument("--no-top1", action="store_true",
+                   help="skip the top-1 metric (is the best box over all candidates the "
+                        "target?): it scores every region of each (image, instruction), about "
+                        "N/2 times the paper's metric's work for N regions an image")
+    p.add_argument("--top1-out", default=None, metavar="FILE",
+                   help="where to write the top-1 JSON lines, one per (image, instruction), "
+                        "for `tdu compare` (default: top1-SPLIT.jsonl next to the predictions)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
 
 
@@ -56,14 +67,28 @@ def run(args: argparse.Namespace) -> int:
     by_candidate = accuracy_by_candidate(dataset.samples, probs, dataset.records)
     path = Path(args.predictions or default_predictions_path(checkpoint, args.split))
     write_predictions(path, predictions_of(dataset.samples, probs, args.split, str(checkpoint)))
+    top1 = top1_path = None
+    if not args.no_top1:
+        scenes = score_scenes(Scorer(model, tokenizer, meta=meta), dataset, split=args.split,
+                              checkpoint=str(checkpoint))
+        top1 = summarize(scenes)
+        top1_path = Path(args.top1_out or path.with_name(f"top1-{args.split}.jsonl"))
+        write_scenes(top1_path, scenes)
     if args.json:
-        print(json.dumps({"metrics": metrics, "by_kind": by_kind, "by_candidate": by_candidate,
-                          "temperature": temperature, "predictions": str(path)}, indent=2))
+        out = {"metrics": metrics, "by_kind": by_kind, "by_candidate": by_candidate,
+               "temperature": temperature, "predictions": str(path)}
+        if top1 is not None:
+            out.update(top1=top1, top1_records=str(top1_path))
+        print(json.dumps(out, indent=2))
     else:
         print(format_report(metrics, by_kind, by_candidate))
+        if top1 is not None:
+            print(format_summary(top1))
         if "temperature" in meta:
             print(f"p calibrated with temperature {temperature:.4g} (tdu calibrate)")
         print(f"predictions: {path}")
+        if top1_path is not None:
+            print(f"top-1 records: {top1_path}")
     return 0
 
 

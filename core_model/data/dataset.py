@@ -34,7 +34,7 @@ from .samples import (
     stable_seed,
     subsample_pairs,
 )
-from .scene import crop_regions, load_image
+from .scene import Scene, crop_regions, load_image
 
 
 class DataConfigError(ValueError):
@@ -229,6 +229,22 @@ class MLUFIDataset(torch.utils.data.Dataset):
             self.regions[name] = replace(r, inputs=features.numpy())
         encoder.train(was_training)
         self.regions_encoded = True
+
+    def scene(self, image_file: str, image: np.ndarray | None = None) -> Scene:
+        """The scene an image's samples are scored in: the image and every detector region
+        (with their features, for a model that reads precomputed ones)."""
+        record, regions = self.records[image_file], self.regions[image_file]
+        features = regions.inputs if self.config.region_features == "precomputed" else None
+        return Scene(boxes=regions.boxes, features=features, width=record.width,
+                     height=record.height,
+                     image=load_image(record.image_path) if image is None else image)
+
+    def object_scene(self, image_file: str, image: np.ndarray | None = None) -> Scene:
+        """The image with its annotated object boxes as the regions, in `record.objects`
+        order (no features: a precomputed-feature model cannot score it)."""
+        record = self.records[image_file]
+        return Scene(boxes=record.gt_boxes, width=record.width, height=record.height,
+                     image=load_image(record.image_path) if image is None else image)
 
     def places(self) -> list[str]:
         """The places this split's objects lie in (a bin, a shelf), where the data records them:
