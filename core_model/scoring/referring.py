@@ -149,7 +149,7 @@ def score_scenes(scorer: Scorer, dataset: MLUFIDataset, *, split: str, checkpoin
         for sample in by_pair.values():
             det = scorer.score(detector, sample.instruction).probs
             box = (box_outcome(scorer.score(annotated, sample.instruction).probs,
-                               position[sample.object_index]) if annotated else None)
+                               position[sample.object_index]) if annotated is not None else None)
             out.append(ReferringScene(
                 id=sample.id.rsplit("-r", 1)[0], split=split, image_file=name,
                 instruction=sample.instruction, object_index=sample.object_index,
