@@ -87,6 +87,7 @@ def main() -> None:
     if args.with_index:
         from viewer.scene_index import SceneIndex  # not in the code before the index
         index = SceneIndex(source, lock)
+        page.index = index           # as DatasetApp gives it: a step holds the index
         index.start()
         page.browser.jump(0)
         for _ in range(min(args.steps, len(page.browser.order) - 1)):
