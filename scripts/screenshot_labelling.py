@@ -62,7 +62,7 @@ def main() -> None:
             page.get_by_role("button", name="Save label (Enter)").wait_for(timeout=60_000)
             tab = first_tab(app)
             page.keyboard.press("Enter")             # label the first failure as suggested
-            page.get_by_text("Saved").first.wait_for(timeout=15_000)
+            page.locator(".tdu-saved").first.wait_for(timeout=15_000)   # "Saved AE for ..."
             for _ in range(len(tab.browser.order) - 1):
                 shown = tab.view.prediction.id
                 page.keyboard.press("n")

@@ -155,8 +155,11 @@ def test_training_pools_each_image_once_and_eval_reuses_the_cache(toy, vit, tmp_
     assert meta["model"]["region_features"] == "backbone"
     assert meta["region_features"]["backbone"]["dim"] == 32
     assert main(["eval", "--checkpoint", str(tmp_path / "run" / "best"), "--data", str(toy),
-                 "--size", "all", "--backbone", str(vit)]) == 0
+                 "--size", "all", "--backbone", str(vit), "--no-top1"]) == 0
     assert len(calls) == 12        # the test split's two images, once
+    assert main(["eval", "--checkpoint", str(tmp_path / "run" / "best"), "--data", str(toy),
+                 "--size", "all", "--backbone", str(vit)]) == 0
+    assert len(calls) == 18        # again once, then the top-1 pass: each image per box set
 
 
 def test_a_checkpoint_refuses_another_backbone_or_none(vit_run, vit, resnet, toy, capsys):

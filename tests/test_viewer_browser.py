@@ -196,28 +196,30 @@ def test_two_tabs_keep_their_own_instruction_and_selection(browser, app, scorer)
 
 
 def test_three_instructions_typed_quickly_show_only_the_last_ranking(browser, app, scorer):
-    """Latest wins: from the first of three quick instructions on, the page shows the old
-    ranking or the last one's, never one of a text typed over since."""
+    """Latest wins: once the server has the last of three quick instructions, it draws no
+    ranking but that one's (a result for a text typed over since is dropped), and the page
+    ends on it."""
     texts = ["pick up the blue box", "grab the green cup on the left",
              "take the white box in the lower right"]
     before = set(app.pages)
     page = open_page(browser, app)
     tab = the_page(app, before)
+    drawn, redraw = [], tab.redraw
+
+    def logged_redraw() -> None:     # (texts typed so far, the text whose ranking is drawn)
+        drawn.append((tab.typed, tab.session.instruction))
+        redraw()
+    tab.redraw = logged_redraw
     box = page.locator(INSTRUCTION_INPUT)
-    seen = []
     for text in texts:
         box.fill(text)
         time.sleep(0.05)            # faster than the debounce, as a user who pastes
-    end = time.monotonic() + 6.0
-    while time.monotonic() < end:
-        seen += [t.strip() for t in page.locator(".tdu-scored").all_inner_texts()]
-        if seen and seen[-1] == texts[-1]:
-            break
-        time.sleep(0.03)
-    assert seen and seen[-1] == texts[-1], seen
-    assert set(seen) <= {FIRST, texts[-1]}, f"a stale ranking was drawn: {seen}"
+    assert wait_for(lambda: page.locator(".tdu-scored").inner_text().strip() == texts[-1])
+    time.sleep(0.5)                 # nothing older arrives later
+    last = tab.typed
+    after = [text for typed, text in drawn if typed == last]
+    assert after and set(after) == {texts[-1]}, f"drawn after the last text: {drawn}"
+    assert page.locator(".tdu-scored").inner_text().strip() == texts[-1]
     want = scorer.score(tab.session.loaded.prepared, texts[-1]).probs
     assert wait_for(lambda: agrees(page, want))
-    time.sleep(0.5)                 # nothing older arrives later
-    assert page.locator(".tdu-scored").inner_text().strip() == texts[-1]
     page.context.close()
