@@ -158,15 +158,19 @@ def predictions_of(samples: Iterable[Sample], probs: np.ndarray, split: str,
             for s, p in zip(samples, probs, strict=True)]
 
 
-def write_predictions(path: str | Path, predictions: Iterable[Prediction]) -> None:
-    """Write all lines or none: a crash leaves only the .tmp file."""
+def write_json_lines(path: str | Path, records: Iterable[Any]) -> None:
+    """Each record's to_json() a line, all lines or none: a crash leaves only the .tmp file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
     with open(tmp, "w") as f:
-        for r in predictions:
+        for r in records:
             f.write(json.dumps(r.to_json()) + "\n")
     tmp.replace(path)
+
+
+def write_predictions(path: str | Path, predictions: Iterable[Prediction]) -> None:
+    write_json_lines(path, predictions)
 
 
 def read_predictions(path: str | Path) -> list[Prediction]:

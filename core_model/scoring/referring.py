@@ -35,7 +35,7 @@ from ..data.samples import Sample
 from ..data.synth.semantics import EXTREMES
 from .compare import A_ONLY, B_ONLY, BOTH_RIGHT, BOTH_WRONG, PAIR_CELLS, CellCounts, sorted_groups
 from .evaluate import kind_groups
-from .predictions import top1
+from .predictions import top1, write_json_lines
 from .scorer import Scorer
 
 CANDIDATE_SETS = ("detector", "boxes")   # the detector's regions; the annotated object boxes
@@ -203,14 +203,7 @@ def format_summary(summary: dict[str, dict[str, Any]]) -> str:
 
 
 def write_scenes(path: str | Path, scenes: Iterable[ReferringScene]) -> None:
-    """All lines or none: a crash leaves only the .tmp file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w") as f:
-        for s in scenes:
-            f.write(json.dumps(s.to_json()) + "\n")
-    tmp.replace(path)
+    write_json_lines(path, scenes)
 
 
 def is_top1_file(path: str | Path) -> bool:
