@@ -19,7 +19,7 @@ import numpy as np
 
 from core_model import PreparedScene, Scene, Scorer, ScoreResult
 from core_model.scoring.attention import select
-from core_model.scoring.probes import occlude_regions, occlude_words
+from core_model.scoring.probes import occlude_candidate
 
 from .state import LoadedScene, Session, ViewOptions
 
@@ -93,10 +93,7 @@ class Explainer:
                 f"token): the bars and the tint are that row, whatever Word is picked; the "
                 f"matrix stays attention's.")
         words, regions = self._cached(prepared, result, candidate, "occlusion", lambda: (
-            occlude_words(self.scorer, prepared, result.encoding, selected=candidate,
-                          candidates=[candidate]),
-            occlude_regions(self.scorer, prepared, result.encoding, selected=candidate,
-                            candidates=[candidate])))
+            occlude_candidate(self.scorer, prepared, result, candidate)))
         return ExplainedViews(
             options.method, matrix, words.units, -words.selected_delta,
             f"p(region {candidate}) drop when the word is masked",
