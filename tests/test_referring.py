@@ -135,6 +135,14 @@ def test_annotated_boxes_are_right_only_for_the_target_s_own_box():
         box_outcome([0.2, 0.9, 0.3], 3)
 
 
+def test_an_absent_object_is_right_only_when_no_region_passes_one_half():
+    boxes = np.array([[0, 0, 10, 10], [50, 50, 60, 60]], np.float32)
+    assert detector_outcome([0.3, 0.4], boxes, [0, 0, 10, 10], absent=True).right
+    assert not detector_outcome([0.9, 0.4], boxes, [0, 0, 10, 10], absent=True).right
+    assert box_outcome([0.2, 0.1], 0, absent=True).right
+    assert not box_outcome([0.2, 0.6], 0, absent=True).right
+
+
 def scene(id, info, right=True, above=1, domain="tabletop", boxes=True):
     outcome = SetOutcome(right=right, best=(0,), p=0.9, above_half=above)
     return ReferringScene(id=id, split="test", image_file="0.png", instruction="x",

@@ -168,3 +168,12 @@ def test_place_labels_name_the_instructions_place_and_the_candidates(tmp_path, t
     assert swapped      # the target, its bin named wrongly: named and own differ
     assert all(named[i] != own[i] and own[i] >= 0 for i in swapped)
     assert (own[[i for i, s in enumerate(ds.samples) if not s.label]] == -1).any()  # background
+
+
+def test_an_instruction_naming_an_absent_object_makes_both_samples_negative():
+    rec = record([[0, 0, 50, 50], [100, 100, 160, 160]], instructions=("grab the apple",))
+    rec.objects[0].extra["instruction_info"] = [{"absent": True}]
+    regions = np.array([[1, 1, 50, 50], [100, 100, 158, 160]], np.float32)
+    samples = image_samples(rec, regions, seed=0)
+    by_object = {o: [s.label for s in samples if s.object_index == o] for o in (0, 1)}
+    assert by_object == {0: [0, 0], 1: [1, 0]}

@@ -1,4 +1,5 @@
-"""`tdu data check DIR`: what the loader sees in a dataset folder, and every problem in it."""
+"""`tdu data check DIR`: what the loader sees in a dataset folder, and every problem in it;
+`tdu data merge` and `tdu data perturb` (robustness sets, core_model/data/perturb.py)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import argparse
 import sys
 
 from ..data.formats import read_split
+from ..data.perturb import PERTURB_KINDS
 from ..data.pfnpic import SPLITS, DatasetError, Problem
 
 
@@ -25,9 +27,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     merge.add_argument("sources", nargs="+", help="PFN-PIC-layout folders")
     merge.add_argument("--out", required=True)
     merge.add_argument("--overwrite", action="store_true")
+    perturb = sub.add_parser("perturb", help="a robustness set: one split with its "
+                             "instructions changed (typo, paraphrase, absent object) or "
+                             "filtered (relation: look-alikes only words separate), for "
+                             "`tdu eval`; kept out of training")
+    perturb.add_argument("root", help="a generated or PFN-PIC-layout folder")
+    perturb.add_argument("--kind", required=True, choices=PERTURB_KINDS)
+    perturb.add_argument("--split", default="test", choices=SPLITS)
+    perturb.add_argument("--seed", type=int, default=0, help="seed of the edits (default: 0)")
+    perturb.add_argument("--out", required=True)
+    perturb.add_argument("--overwrite", action="store_true")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.data_command == "perturb":
+        from ..data.perturb import perturb_split
+        try:
+            summary = perturb_split(args.root, args.out, args.kind, args.split, args.seed,
+                                    args.overwrite)
+        except (DatasetError, FileExistsError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        print(f"wrote {args.out}: {args.kind} set of {args.split}, "
+              f"{summary['instructions_out']} of {summary['instructions_in']} instructions "
+              f"over {summary['images']} images")
+        return 0
     if args.data_command == "merge":
         from ..data.merge import merge_datasets
         summary = merge_datasets(args.sources, args.out, overwrite=args.overwrite)

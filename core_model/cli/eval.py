@@ -45,6 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="skip the top-1 metric (is the best box over all candidates the "
                         "target?): it scores every region of each (image, instruction), about "
                         "N/2 times the paper's metric's work for N regions an image")
+    p.add_argument("--no-boxes", action="store_true",
+                   help="top-1 over the detector's regions only, not also over the annotated "
+                        "boxes (about a quarter less work on generated tabletop scenes)")
     p.add_argument("--top1-out", default=None, metavar="FILE",
                    help="where to write the top-1 JSON lines, one per (image, instruction), "
                         "for `tdu compare` (default: top1-SPLIT.jsonl next to the predictions)")
@@ -70,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     top1 = top1_path = None
     if not args.no_top1:
         scenes = score_scenes(Scorer(model, tokenizer, meta=meta), dataset, split=args.split,
-                              checkpoint=str(checkpoint))
+                              checkpoint=str(checkpoint), boxes=not args.no_boxes)
         top1 = summarize(scenes)
         top1_path = Path(args.top1_out or path.with_name(f"top1-{args.split}.jsonl"))
         write_scenes(top1_path, scenes)

@@ -29,6 +29,7 @@ from .pfnpic import ImageRecord, Split
 from .samples import (
     PAPER_SPLIT_SIZES,
     Sample,
+    image_groups,
     image_samples,
     region_owners,
     stable_seed,
@@ -149,6 +150,9 @@ class MLUFIDataset(torch.utils.data.Dataset):
     hard_negatives: the chance that a pair's negative is another object of the target's kind
     (`image_samples`); for training, so evaluation keeps the paper's uniform draw. So is
     place_swaps, the chance that it is the target under the instruction with another box named.
+    groups > 0: listwise groups of that many candidates per instruction instead of pairs
+    (`image_groups`, with its `noise` and `absent` chances), for training with the listwise
+    loss (core_model/training/listwise.py); a batch then holds whole groups.
     context_fraction: the share of an image's regions given as context, a random subset fixed
     per image and seed; 0.5 is ablation (iii) of Table II. Random, not the most confident: the
     simulated detector ranks real objects first, so its top half keeps nearly every object and
@@ -160,7 +164,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
                  seed: int = 0, features_dir: str | Path | None = None, progress: bool = True,
                  context_fraction: float = 1.0, hard_negatives: float = 0.0,
                  place_swaps: float = 0.0, backbone: VisionBackbone | None = None,
-                 backbone_pixels: bool = False, max_problems_shown: int = 10):
+                 backbone_pixels: bool = False, max_problems_shown: int = 10,
+                 groups: int = 0, noise: float = 0.0, absent: float = 0.0):
         self.root, self.split, self.config, self.seed = Path(root), split, config, seed
         if not 0 < context_fraction <= 1:
             raise ValueError(f"context_fraction must be in (0, 1]; got {context_fraction}")
@@ -193,10 +198,15 @@ class MLUFIDataset(torch.utils.data.Dataset):
         self.records = {r.image_file: r for r in loaded.records}
         detections = {name: detect_regions(r, seed, self.features_dir, config.feature_dim)
                       for name, r in self.records.items()}
+        if groups == 1 or groups < 0:
+            raise ValueError(f"groups is a candidate count >= 2 per instruction (0: pairs); "
+                             f"got {groups}")
+        self.group_size = groups
         samples: list[Sample] = []
         for name, record in self.records.items():
-            samples += image_samples(record, detections[name][0], seed, hard_negatives,
-                                     place_swaps)
+            samples += (image_groups(record, detections[name][0], seed, groups, noise, absent)
+                        if groups else image_samples(record, detections[name][0], seed,
+                                                     hard_negatives, place_swaps))
         self.samples = subsample_pairs(samples, size, seed, split)
         if not self.samples:
             raise DataConfigError(f"{root} split {split!r} gives no samples "
@@ -302,6 +312,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
             start = offsets[s.image_file]
             targets.append(start + s.cand_idx)
             contexts.append(start + self.context_slots[s.image_file])
+        group_of: dict[tuple, int] = {}
+        groups = [group_of.setdefault(self.samples[i].pair, len(group_of)) for i in indices]
         input_ids, text_mask = pad_ids([self.token_ids[i] for i in indices], self.pad_id)
         context_index, context_mask = pad_index(contexts)
         regions = torch.from_numpy(np.concatenate(inputs))
@@ -310,7 +322,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
                      target_index=torch.tensor(targets), context_index=context_index,
                      context_mask=context_mask,
                      labels=torch.tensor([self.samples[i].label for i in indices]),
-                     regions_encoded=self.regions_encoded, images=tuple(images) or None)
+                     regions_encoded=self.regions_encoded, images=tuple(images) or None,
+                     groups=torch.tensor(groups) if self.group_size else None)
 
     def eval_batches(self, batch_size: int) -> Iterator[list[int]]:
         """In dataset order, which keeps an image's samples together."""
@@ -326,13 +339,24 @@ def training_order(dataset: MLUFIDataset, batch_size: int, epoch: int, seed: int
     covers ~8 images and the region encoder runs on ~8 images' regions rather than 32's.
     `bucket_pool` > 1: each run of that many batches is re-cut after sorting its chunks by
     context regions and word pieces, and the epoch's batches shuffled, so a batch pads little;
-    the samples (all but the last partial batch's, as without) are the same."""
+    the samples (all but the last partial batch's, as without) are the same.
+    A grouped dataset's chunks are its groups, whole, so `batch_size` must be a multiple of
+    the group size."""
     rng = np.random.default_rng(stable_seed(seed, "order", epoch))
+    if dataset.group_size and batch_size % dataset.group_size:
+        raise ValueError(f"batch size {batch_size} is not a multiple of the group size "
+                         f"{dataset.group_size}")
     by_image: dict[str, list[int]] = {}
     for i, s in enumerate(dataset.samples):
         by_image.setdefault(s.image_file, []).append(i)
     chunks: list[list[int]] = []
     for name in sorted(by_image):
+        if dataset.group_size:
+            by_pair: dict[tuple, list[int]] = {}
+            for i in by_image[name]:
+                by_pair.setdefault(dataset.samples[i].pair, []).append(i)
+            chunks += [by_pair[key] for key in sorted(by_pair)]
+            continue
         idx = rng.permutation(by_image[name]).tolist()
         chunks += [idx[k:k + per_image] for k in range(0, len(idx), per_image)]
     shuffled = [chunks[c] for c in rng.permutation(len(chunks))]

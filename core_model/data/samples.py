@@ -94,7 +94,9 @@ def image_samples(record: ImageRecord, regions: np.ndarray, seed: int = 0,
     negatives to 2 % of the pairs, and they are the ones a model gets wrong most).
     place_swaps: the chance that the negative is instead the positive region under the
     instruction with its box changed to another (generated tabletop data, where the instruction
-    info says which box it names): a negative only the place words can reject."""
+    info says which box it names): a negative only the place words can reject.
+    An instruction whose info says "absent" (it names an object the scene lacks; `tdu data
+    perturb --kind absent`) means no region: its "positive" is labelled 0 too."""
     rng = np.random.default_rng(stable_seed(seed, record.image_file))
     hard_rng = np.random.default_rng(stable_seed(seed, record.image_file, "hard"))
     swap_rng = np.random.default_rng(stable_seed(seed, record.image_file, "place"))
@@ -115,7 +117,8 @@ def image_samples(record: ImageRecord, regions: np.ndarray, seed: int = 0,
             negative = int(rng.choice(negatives))
             if len(same_kind) and hard_rng.random() < hard_negatives:
                 negative = int(hard_rng.choice(same_kind))
-            pair = [(positive, 1, instruction, info, ""), (negative, 0, instruction, info, "")]
+            pair = [(positive, 0 if info.get("absent") else 1, instruction, info, ""),
+                    (negative, 0, instruction, info, "")]
             swapped = (swap_place(instruction, info, swap_rng)
                        if place_swaps > 0 and swap_rng.random() < place_swaps else None)
             if swapped is not None:
@@ -130,6 +133,89 @@ def image_samples(record: ImageRecord, regions: np.ndarray, seed: int = 0,
                     cand_idx=cand, cand_box=[round(float(v), 2) for v in regions[cand]],
                     gt_box=[round(float(v), 2) for v in obj.box_xyxy],
                     iou=round(float(ious[cand]), 4), label=label, info=sample_info))
+    return out
+
+
+def lookalike_order(record: ImageRecord, owners: np.ndarray, target: int,
+                    negatives: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The negatives, those on a look-alike (same kind and colour) first, then on another
+    object of the target's kind, then the rest, each tier shuffled."""
+    def look(o: int) -> tuple:
+        extra = record.objects[o].extra
+        return extra.get("kind"), (extra.get("attributes") or {}).get("colour")
+    mine = look(target)
+    tier = np.array([2 if o < 0 or o == target or mine[0] is None else
+                     0 if look(o) == mine else 1 if look(o)[0] == mine[0] else 2
+                     for o in owners[negatives]], dtype=np.int64)
+    shuffled = rng.permutation(len(negatives))
+    return negatives[shuffled[np.argsort(tier[shuffled], kind="stable")]]
+
+
+def scene_contents(record: ImageRecord) -> tuple[set[str], set[str]]:
+    """The kinds and colours of an image's objects, where the data names them."""
+    kinds = {o.extra.get("kind") for o in record.objects} - {None}
+    colours = {(o.extra.get("attributes") or {}).get("colour") for o in record.objects} - {None}
+    return kinds, colours
+
+
+def image_groups(record: ImageRecord, regions: np.ndarray, seed: int = 0, size: int = 8,
+                 noise: float = 0.0, absent: float = 0.0) -> list[Sample]:
+    """Listwise training groups: per (object, instruction) with a positive region, the positive
+    and `size` - 1 negatives, up to half of them on look-alikes and objects of the target's kind
+    (`lookalike_order`), the rest drawn uniformly; a scene with too few negatives repeats some.
+    A group's samples share `Sample.pair` and its instruction.
+
+    noise: the chance that the group's instruction is rewritten by `noisy_instruction`.
+    absent: the chance of one more group of `size` negatives under the instruction changed to
+    name a kind or colour the scene does not contain (info["absent"]): no region is meant."""
+    from .noise import absent_instruction, noisy_instruction
+    from .synth.catalog import CATALOG, COLOURS
+    rng = np.random.default_rng(stable_seed(seed, record.image_file, "groups"))
+    stem = record.image_file.rsplit(".", 1)[0]
+    owners = region_owners(record, regions)
+    present = scene_contents(record)
+    nouns = {k: spec.nouns for k, spec in CATALOG.items()}
+    out: list[Sample] = []
+
+    def add(obj, k: int, text: str, info: dict, members: list[tuple[int, int]],
+            ious: np.ndarray, suffix: str) -> None:
+        for slot, (cand, label) in enumerate(members):
+            out.append(Sample(
+                id=f"{stem}-o{obj.index}-i{k}-g{slot}-r{cand}{suffix}",
+                image_file=record.image_file, object_index=obj.index,
+                instruction_index=k if not suffix else -1 - k, instruction=text,
+                cand_idx=cand, cand_box=[round(float(v), 2) for v in regions[cand]],
+                gt_box=[round(float(v), 2) for v in obj.box_xyxy],
+                iou=round(float(ious[cand]), 4), label=label, info=info))
+
+    for position, obj in enumerate(record.objects):
+        positive, negatives, ious = label_regions(regions, obj.box_xyxy)
+        if positive is None or len(negatives) == 0:
+            continue
+        infos = obj.extra.get("instruction_info") or []
+        for k, instruction in enumerate(obj.instructions):
+            info = dict(infos[k]) if k < len(infos) and isinstance(infos[k], dict) else {}
+            text = instruction
+            if rng.random() < noise:
+                text, kind = noisy_instruction(instruction, rng)
+                info = {**info, "noise": kind}
+            ordered = lookalike_order(record, owners, position, negatives, rng)
+            hard = [int(c) for c in ordered[:(size - 1) // 2]
+                    if owners[c] >= 0 and owners[c] != position
+                    and record.objects[owners[c]].extra.get("kind")
+                    == obj.extra.get("kind")]
+            rest = [int(c) for c in negatives if int(c) not in hard] or hard
+            fill = rng.choice(rest, size=size - 1 - len(hard),
+                              replace=len(rest) < size - 1 - len(hard))
+            add(obj, k, text, info, [(positive, 1)] + [(c, 0) for c in [*hard, *map(int, fill)]],
+                ious, "")
+            if absent > 0 and rng.random() < absent:
+                changed = absent_instruction(instruction, info.get("mentions") or {}, *present,
+                                             nouns, tuple(COLOURS), rng)
+                if changed is not None:
+                    members = rng.choice(len(regions), size=size, replace=len(regions) < size)
+                    add(obj, k, changed, {**info, "absent": True},
+                        [(int(c), 0) for c in members], ious, "-absent")
     return out
 
 

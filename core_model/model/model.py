@@ -41,6 +41,8 @@ class Batch:
     #                                                 [3, h, w] per image; regions then [R, 5]
     one_scene: bool = False      # every sequence has the same text and context, only the target
     #                              differs (a scene's candidates): the first layer shares work
+    groups: torch.Tensor | None = None  # [B] long, the instruction group of each sequence in
+    #                                     listwise training (core_model/training/listwise.py)
 
     def to(self, device: torch.device | str) -> Batch:
         return Batch(**{f.name: getattr(self, f.name).to(device)

@@ -60,6 +60,8 @@ def kind_groups(info: dict) -> list[str]:
         groups.append("misspelled")
     if info.get("planted"):
         groups.append(f"planted {info['planted']}")
+    if info.get("absent"):
+        groups.append("absent object")
     return groups
 
 

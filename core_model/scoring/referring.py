@@ -5,7 +5,8 @@ The paper's metric (evaluate.py) asks, of a candidate and one random negative, w
 is on the right side of 0.5; several regions of one scene may pass 0.5, so it hides a model
 that cannot tell the target from its look-alikes. Here each scene is judged once, by
 predictions.py's `top1` rule (right when the argmax region overlaps the target's box with IoU
->= TOP1_IOU; a tie is right only if every tied region is), on two candidate sets:
+>= TOP1_IOU; a tie is right only if every tied region is; for an instruction naming an object
+the scene lacks, info "absent", right when no region passes 0.5), on two candidate sets:
 - "detector": the simulated detector's regions the dataset scores (the realistic case);
 - "boxes": the annotated object boxes, one per object, right when the argmax is the target's
   own box. A model reading precomputed features has none for these boxes: None there.
@@ -112,31 +113,36 @@ def _outcome(probs: np.ndarray, right: bool, best: tuple[int, ...]) -> SetOutcom
                       above_half=int((probs > 0.5).sum()))
 
 
-def detector_outcome(probs: np.ndarray, boxes: np.ndarray, target_box: Any) -> SetOutcome:
-    """Top-1 on the detector's regions: `top1`'s IoU rule."""
+def detector_outcome(probs: np.ndarray, boxes: np.ndarray, target_box: Any,
+                     absent: bool = False) -> SetOutcome:
+    """Top-1 on the detector's regions: `top1`'s IoU rule, or none above 0.5 (`absent`)."""
     t = top1(probs, boxes, target_box)
-    return _outcome(np.asarray(probs, np.float64), t.correct, t.best)
+    probs = np.asarray(probs, np.float64)
+    return _outcome(probs, bool(probs.max() <= 0.5) if absent else t.correct, t.best)
 
 
-def box_outcome(probs: np.ndarray, target: int) -> SetOutcome:
-    """Top-1 on the annotated boxes: right when the argmax is the target's own box alone."""
+def box_outcome(probs: np.ndarray, target: int, absent: bool = False) -> SetOutcome:
+    """Top-1 on the annotated boxes: right when the argmax is the target's own box alone, or
+    none above 0.5 (`absent`)."""
     probs = np.asarray(probs, np.float64).reshape(-1)
     if not 0 <= target < len(probs):
         raise IndexError(f"target box {target} of {len(probs)} annotated boxes")
     best = tuple(int(k) for k in np.flatnonzero(probs == probs.max()))
-    return _outcome(probs, best == (target,), best)
+    return _outcome(probs, bool(probs.max() <= 0.5) if absent else best == (target,), best)
 
 
 def score_scenes(scorer: Scorer, dataset: MLUFIDataset, *, split: str, checkpoint: str,
-                 progress: bool = True) -> list[ReferringScene]:
+                 progress: bool = True, boxes: bool = True) -> list[ReferringScene]:
     """Every (image, object, instruction) of the dataset's samples, read off its positive (a
-    pair's negative may carry another text: a place swap), scored on both candidate sets, an
-    image's regions prepared once (cost: the module docstring)."""
+    pair's negative may carry another text: a place swap), scored on both candidate sets (the
+    annotated boxes only with `boxes`), an image's regions prepared once (cost: the module
+    docstring)."""
     pairs: dict[str, dict[tuple[int, int], Sample]] = {}
     for s in dataset.samples:
-        if s.label == 1:
-            pairs.setdefault(s.image_file, {})[(s.object_index, s.instruction_index)] = s
-    boxes_too = dataset.config.region_features != "precomputed"
+        if s.label == 1 or s.info.get("absent"):   # the pair's first sample: its positive
+            pairs.setdefault(s.image_file, {}).setdefault((s.object_index,
+                                                           s.instruction_index), s)
+    boxes_too = boxes and dataset.config.region_features != "precomputed"
     out = []
     bar = tqdm(total=sum(map(len, pairs.values())), desc=f"top-1 {split}", disable=not progress,
                leave=False)
@@ -148,14 +154,17 @@ def score_scenes(scorer: Scorer, dataset: MLUFIDataset, *, split: str, checkpoin
         position = {o.index: k for k, o in enumerate(record.objects)}
         for sample in by_pair.values():
             det = scorer.score(detector, sample.instruction).probs
+            absent = bool(sample.info.get("absent"))
             box = (box_outcome(scorer.score(annotated, sample.instruction).probs,
-                               position[sample.object_index]) if annotated is not None else None)
+                               position[sample.object_index], absent)
+                   if annotated is not None else None)
             out.append(ReferringScene(
                 id=sample.id.rsplit("-r", 1)[0], split=split, image_file=name,
                 instruction=sample.instruction, object_index=sample.object_index,
                 instruction_index=sample.instruction_index,
                 domain=record.extra.get("domain") or dataset.domain, info=sample.info,
-                checkpoint=checkpoint, detector=detector_outcome(det, scene.boxes, sample.gt_box),
+                checkpoint=checkpoint,
+                detector=detector_outcome(det, scene.boxes, sample.gt_box, absent),
                 boxes=box))
             bar.update()
     bar.close()

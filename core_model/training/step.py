@@ -7,6 +7,7 @@ import torch.distributed as dist
 
 from ..data.dataset import MLUFIDataset, training_order
 from ..model.model import Batch, ModelOutput, TargetDependentUniter
+from .listwise import balanced_pair_loss, listwise_loss
 from .place_aux import PlaceHeads
 from .train_config import TrainConfig
 
@@ -29,6 +30,9 @@ class Batches:
 
     def __init__(self, dataset: MLUFIDataset, cfg: TrainConfig, rank: int = 0, world: int = 1):
         self.dataset, self.cfg, self.rank, self.world = dataset, cfg, rank, world
+        if dataset.group_size and (cfg.batch_size // world) % dataset.group_size:
+            raise ValueError(f"each of {world} processes takes {cfg.batch_size // world} "
+                             f"samples, not whole groups of {dataset.group_size}")
         self.per_epoch = len(training_order(dataset, cfg.batch_size, 0, cfg.seed, cfg.per_image))
         self.epoch, self.order = -1, []
 
@@ -57,6 +61,9 @@ def train_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: 
     with amp:
         out = model(batch, output_hidden=place is not None)
         loss = out.loss
+        if batch.groups is not None:
+            loss = (balanced_pair_loss(out.logits, batch.labels)
+                    + cfg.listwise * listwise_loss(out.logits, batch.groups, batch.labels))
         if place is not None:
             heads, labels = place
             place_loss = heads.loss(out.hidden[:, batch.layout.target], labels[:, 0],

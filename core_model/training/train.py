@@ -130,6 +130,13 @@ def open_splits(data: str | Path, model: TargetDependentUniter, model_config: Mo
                 backbone: VisionBackbone | None, progress: bool) -> dict[str, MLUFIDataset]:
     """The three splits as cfg sizes them (negatives drawn harder on train only); a frozen
     region CNN's features computed once here rather than at every step."""
+    grouped = cfg.listwise > 0
+    if grouped and (cfg.hard_negatives or cfg.place_swaps):
+        raise ValueError("--hard-negatives and --place-swaps choose a pair's negative; "
+                         "--listwise groups choose their own (look-alikes first): drop them")
+    if not grouped and (cfg.instruction_noise or cfg.absent):
+        raise ValueError("--instruction-noise and --absent shape listwise groups: add "
+                         "--listwise W")
     datasets = {split: MLUFIDataset(data, split, model_config, tokenizer,
                                     size=cfg.sizes.get(split, "paper"), seed=cfg.data_seed,
                                     features_dir=cfg.features_dir, progress=progress,
@@ -137,7 +144,10 @@ def open_splits(data: str | Path, model: TargetDependentUniter, model_config: Mo
                                     hard_negatives=cfg.hard_negatives if split == "train" else 0,
                                     place_swaps=cfg.place_swaps if split == "train" else 0,
                                     backbone=backbone, backbone_pixels=cfg.backbone_trainable
-                                    and not cfg.freeze_region_encoder)
+                                    and not cfg.freeze_region_encoder,
+                                    **(dict(groups=cfg.group_size, noise=cfg.instruction_noise,
+                                            absent=cfg.absent)
+                                       if grouped and split == "train" else {}))
                 for split in SPLITS}
     if cfg.freeze_region_encoder and model_config.region_features == "cnn":
         for dataset in datasets.values():

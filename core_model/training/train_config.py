@@ -60,6 +60,18 @@ class TrainConfig:
     place_swaps: float = setting(0.0, "chance that a training pair's negative is the target "
                                  "itself under the instruction with another box named "
                                  "(generated tabletop data; default 0)")
+    listwise: float = setting(0.0, "weight of the listwise loss (the target against its "
+                              "scene's other candidates, core_model/training/listwise.py); > 0 "
+                              "trains on groups of --group-size candidates per instruction "
+                              "instead of pairs (default 0: the paper's pairs)")
+    group_size: int = setting(8, "candidates per instruction in a listwise group: the target "
+                              "and negatives, up to half on objects of its kind")
+    instruction_noise: float = setting(0.0, "with --listwise: chance that a training "
+                                       "instruction gets a typo, a dropped or swapped word, a "
+                                       "synonym or a terse rewrite (core_model/data/noise.py)")
+    absent: float = setting(0.0, "with --listwise: chance per training instruction of an "
+                            "extra all-negative group, the instruction naming a kind or colour "
+                            "the scene lacks")
     place_aux: float = setting(0.0, "weight of an auxiliary loss naming, from the target token, "
                                "the place the instruction names and the place the candidate "
                                "lies in; teaches box words the match loss alone does not "
