@@ -3,7 +3,7 @@ it, and the server's memory over time.
 
 Starts the real command (bundled scene, shipped demo model) and headless Chromium with one
 browser context per tab. Each tab types an instruction key by key (60 ms a key), then waits
-until its page says that instruction was scored and drawn; the time from the last key to then
+until its page says that instruction was scored and ranked; the time from the last key to then
 is one sample (the debounce included). Then it pauses 0.5-2 s and types the next. The
 server's RSS is read from /proc every 5 s. Each tab's page load is timed too, from opening the
 URL (the server has said it serves) to the first row of the candidate table.

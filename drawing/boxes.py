@@ -4,14 +4,14 @@ boxes."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import cv2
 import numpy as np
 
-from .labels import Rect, place_labels
+from .labels import Rect, inside, place_labels, spots
 from .palette import BLUE, GREEN, INFERNO, SUGGESTED, colours
-from .text import tag, tag_at, tag_size
+from .text import tag_at, tag_size
 
 WHITE = (255, 255, 255)
 NOTE = (255, 228, 120)       # the banner that says what the boxes do not show
@@ -59,12 +59,13 @@ def note_rect(shape: tuple[int, ...], note: str) -> Rect:
 def box_tags(boxes: np.ndarray, probs: np.ndarray | None, shape: tuple[int, ...], *,
              threshold: float = 0.0, hide_below: bool = False, best: int | None = None,
              selected: int | None = None, skip: int | None = None,
-             grouped: Mapping[int, int] | None = None, note: str | None = None
-             ) -> dict[int, tuple[str, Rect]]:
+             grouped: Mapping[int, int] | None = None, note: str | None = None,
+             reserved: Sequence[Rect] = ()) -> dict[int, tuple[str, Rect]]:
     """Box k -> (tag text, rectangle) for the tags draw_boxes draws: the best and the selected
     box first, then the others at or above `threshold` by falling p, each where it hides no
-    tag placed before it (labels.place_labels); a box with no free spot stays untagged.
-    `grouped` (head box -> boxes merged into it) adds "+n" to a head's tag."""
+    tag placed before it nor a `reserved` rectangle (labels.place_labels); a box with no free
+    spot stays untagged. `grouped` (head box -> boxes merged into it) adds "+n" to a head's
+    tag."""
     if probs is None:
         return {}
     visible = drawn(probs, len(boxes), threshold=threshold, hide_below=hide_below,
@@ -75,7 +76,7 @@ def box_tags(boxes: np.ndarray, probs: np.ndarray | None, shape: tuple[int, ...]
     font = scales(shape)[1]
     texts = {k: f"{'BEST ' if k == best else ''}r{k} {float(probs[k]):.3f}"
              + (f" +{grouped[k]}" if grouped and grouped.get(k) else "") for k in order}
-    reserved = [note_rect(shape, note)] if note else []
+    reserved = [*reserved, *([note_rect(shape, note)] if note else [])]
     rects = place_labels(boxes, {k: tag_size(t, font) for k, t in texts.items()}, order,
                          shape[:2], reserved)
     return {k: (texts[k], rect) for k, rect in rects.items()}
@@ -84,13 +85,13 @@ def box_tags(boxes: np.ndarray, probs: np.ndarray | None, shape: tuple[int, ...]
 def draw_boxes(image: np.ndarray, boxes: np.ndarray, probs: np.ndarray | None, *,
                threshold: float = 0.0, hide_below: bool = False, best: int | None = None,
                selected: int | None = None, skip: int | None = None,
-               grouped: Mapping[int, int] | None = None, note: str | None = None
-               ) -> np.ndarray:
+               grouped: Mapping[int, int] | None = None, note: str | None = None,
+               reserved: Sequence[Rect] = ()) -> np.ndarray:
     """Boxes outlined in viridis(p) inside a contrasting halo, tagged 'r<k> p' where a tag
     hides no other (box_tags); below `threshold` they are dimmed and untagged (or hidden),
     the best one is thicker and tagged BEST, the selected one ringed; `skip` is left for the
     caller to draw its own way; `grouped` draws only those head boxes; `note` is a banner
-    along the top edge."""
+    along the top edge; p tags keep off the `reserved` rectangles (the caller's own tags)."""
     out = image.copy()
     thick, font = scales(image.shape)
     if selected is not None:      # a white ring outside the box; tags are drawn over it
@@ -110,7 +111,8 @@ def draw_boxes(image: np.ndarray, boxes: np.ndarray, probs: np.ndarray | None, *
             outline(out, boxes[k], colour, thick * 2 if k == best else thick)
     for k, (text, rect) in box_tags(boxes, probs, image.shape, threshold=threshold,
                                     hide_below=hide_below, best=best, selected=selected,
-                                    skip=skip, grouped=grouped, note=note).items():
+                                    skip=skip, grouped=grouped, note=note,
+                                    reserved=reserved).items():
         tag_at(out, text, rect, tuple(int(c) for c in colours([float(probs[k])])[0]), font)
     if note:
         tag_at(out, note, note_rect(image.shape, note), NOTE, font, ink=(0, 0, 0))
@@ -127,12 +129,13 @@ def draw_sample(image: np.ndarray, boxes: np.ndarray, probs: np.ndarray, candida
     inside green) tagged `label`."""
     s = max(image.shape[:2]) / 800
     thick, font = max(2, round(3 * s)), 0.45 * s
-    out = draw_boxes(image, boxes, probs, threshold=threshold, best=best, skip=candidate)
-    for k, text in (named or {}).items():
+    tags = sample_tags(boxes, candidate, target, label, named, image.shape, font)
+    out = draw_boxes(image, boxes, probs, threshold=threshold, best=best, skip=candidate,
+                     reserved=[rect for _, rect, _ in tags])
+    for k in named or {}:
         x1, y1, x2, y2 = np.round(boxes[k]).astype(int)
         pad = 2 * thick
         cv2.rectangle(out, (x1 - pad, y1 - pad), (x2 + pad, y2 + pad), SUGGESTED, thick)
-        tag(out, text, (int(x1 - pad), int(y2 + pad)), SUGGESTED, font, below=True, ink=WHITE)
     if ringed is not None:
         x1, y1, x2, y2 = np.round(boxes[ringed]).astype(int)
         pad = thick
@@ -142,9 +145,25 @@ def draw_sample(image: np.ndarray, boxes: np.ndarray, probs: np.ndarray, candida
     cv2.rectangle(out, tuple(t[:2]), tuple(t[2:]), GREEN, thick * 2)
     c = np.round(boxes[candidate]).astype(int)
     cv2.rectangle(out, tuple(c[:2]), tuple(c[2:]), BLUE, thick)
-    tag(out, "target", (int(t[0]), int(t[3])), GREEN, font, below=True, ink=WHITE)
-    tag(out, label, (int(c[0]), int(c[1])), BLUE, font, ink=WHITE)
+    for text, rect, colour in tags:
+        tag_at(out, text, rect, colour, font, ink=WHITE)
     return out
+
+
+def sample_tags(boxes: np.ndarray, candidate: int, target: np.ndarray, label: str,
+                named: Mapping[int, str] | None, shape: tuple[int, ...], font: float
+                ) -> list[tuple[str, Rect, tuple[int, int, int]]]:
+    """(text, rectangle, colour) of draw_sample's own tags, the candidate's first, then
+    "target" and the suggestion's: laid out by labels.place_labels like the p tags, which
+    then keep off them. A tag with no free spot still goes in its box's first spot: these
+    say what the sample is."""
+    items = [(boxes[candidate], label, BLUE), (np.asarray(target, np.float64), "target", GREEN)]
+    items += [(boxes[k], text, SUGGESTED) for k, text in (named or {}).items()]
+    frames = np.array([box for box, _, _ in items], np.float64).reshape(-1, 4)
+    sizes = {i: tag_size(text, font) for i, (_, text, _) in enumerate(items)}
+    rects = place_labels(frames, sizes, range(len(items)), shape[:2])
+    return [(text, rects.get(i) or inside(spots(frames[i], sizes[i])[0], *shape[:2]),
+             colour) for i, (_, text, colour) in enumerate(items)]
 
 
 def tint_regions(image: np.ndarray, boxes: np.ndarray, weights: np.ndarray) -> np.ndarray:

@@ -152,3 +152,21 @@ def test_a_note_is_drawn_along_the_top_and_tags_keep_clear_of_it():
     assert not overlaps(tags[0][1], rect)
     out = draw_boxes(img, boxes, np.array([0.3]), threshold=0.5, best=0, selected=0, note=note)
     assert np.array_equal(out[rect[1] + 1, rect[0] + 1], NOTE)
+
+
+def test_a_sample_s_own_tags_and_the_p_tags_never_cover_each_other():
+    from drawing.boxes import sample_tags
+    from drawing.labels import overlaps
+    rng = np.random.default_rng(4)
+    for _ in range(30):
+        xy = rng.uniform(0, 220, (12, 2))
+        boxes = np.concatenate([xy, xy + rng.uniform(20, 60, (12, 2))], 1)
+        probs = rng.uniform(0, 1, 12)
+        own = sample_tags(boxes, 3, boxes[3] + 2, "r3 0.912", {5: "ER"}, (300, 300, 3), 0.45)
+        assert [text for text, _, _ in own] == ["r3 0.912", "target", "ER"]
+        reserved = [rect for _, rect, _ in own]
+        tags = box_tags(boxes, probs, (300, 300, 3), threshold=0.0, best=int(probs.argmax()),
+                        skip=3, reserved=reserved)
+        assert tags
+        for _, rect in tags.values():
+            assert not any(overlaps(rect, r) for r in reserved)

@@ -36,7 +36,7 @@ from .views import CandidateTable, InstructionBox, esc, page_frame, text_html
 from .whatif import WhatIf, drop_box, hide_word, other_instruction
 from .whatif_panel import WhatIfPanel
 
-DEBOUNCE_S = 0.15              # viser sends every keystroke; score once typing pauses
+DEBOUNCE_S = 0.08              # viser sends every keystroke; score once typing pauses
 MAX_UPLOAD_BYTES = 20_000_000
 MAX_UPLOAD_PIXELS = 25_000_000
 
@@ -90,8 +90,11 @@ class InteractivePage:
                  start: StartScene, scoring: ScoringQueue | None = None,
                  notify: Callable[[str, str], None] = lambda title, body: None,
                  camera: viser.CameraHandle | None = None,
-                 download: Callable[[str, bytes], None] | None = None):
+                 download: Callable[[str, bytes], None] | None = None,
+                 flush: Callable[[], None] = lambda: None):
+        """`flush`: send what is queued for the tab now (viser batches messages)."""
         self.lock = threading.RLock()
+        self.flush = flush
         self.camera = camera
         self.scoring = scoring          # None: score on the debounce timer's thread
         self.typed = 0                  # instructions typed so far: a newer one makes older stale
@@ -167,9 +170,7 @@ class InteractivePage:
                 self.attention.set_words(None)
                 self.whatif.set_words(None)
                 self.instruction.show(None, error=str(exc))
-            self.redraw()
-            self.last_ms = 1000 * (time.perf_counter() - t0)
-            self._show_status()
+            self.redraw(started=t0)
 
     def pick(self, k: int | None) -> None:
         with self.lock:
@@ -278,13 +279,20 @@ class InteractivePage:
             with self.lock:
                 self._fit_camera()
 
-    def redraw(self, attention: bool = True) -> None:
+    def redraw(self, attention: bool = True, started: float | None = None) -> None:
+        """Boxes, ranking and status first, sent at once, then the attention panel: its
+        figures are the largest messages and the slowest for the browser to draw, and the
+        ranking is what the user waits for. `started`: when the scoring began (the status
+        says how long the ranking took)."""
         s = self.session
         self.image.show(s.canvas())
         self.table.show(s.result, len(s.loaded.scene), s.selected, groups=s.groups())
-        if attention:
-            self.attention.show(s.result, s.selected, s.explained())
+        if started is not None:
+            self.last_ms = 1000 * (time.perf_counter() - started)
         self._show_status()
+        if attention:
+            self.flush()
+            self.attention.show(s.result, s.selected, s.explained())
 
     def _show_status(self) -> None:
         s, ld = self.session, self.session.loaded
@@ -299,7 +307,7 @@ class InteractivePage:
                          f"p={s.result.probs[s.selected]:.4f}")
         if self.last_ms is not None:
             line += (f'<br><i>"<span class="tdu-scored">{esc(s.instruction)}</span>" scored and '
-                     f'drawn in {self.last_ms:.0f} ms</i>')
+                     f'ranked in {self.last_ms:.0f} ms</i>')
         self.status.content = text_html(line)
 
 
@@ -391,7 +399,7 @@ class ViewerApp(PageApp):
     def _page(self, client: viser.ClientHandle) -> InteractivePage:
         return InteractivePage(client.gui, client.scene, self.scorer, self.start_scene,
                                self.scoring, notify=red_notice(client), camera=client.camera,
-                               download=client.send_file_download)
+                               download=client.send_file_download, flush=client.flush)
 
     def stop(self) -> None:
         super().stop()

@@ -7,6 +7,7 @@ predictions) reuses them with its own controls around them.
 
 from __future__ import annotations
 
+import contextlib
 import html
 from collections.abc import Callable, Mapping
 
@@ -229,6 +230,32 @@ def bars_html(labels: list[str], values: np.ndarray, css: str, title: str,
 MATRIX_ASPECT = 1.15          # taller than wide: the column labels take the top
 
 
+class LazyPlotly:
+    """A plotly element added with its first real figure, in the place held for it. viser sends
+    plotly.min.js (about 3.5 MB) with a tab's first plotly element, and every message queued
+    after it waits: a page that made its matrix while it was being built showed its first
+    candidate rows seconds late. `container`: the tab or folder the element belongs in."""
+
+    def __init__(self, gui: viser.GuiApi, container, aspect: float):
+        self.gui, self.container, self.aspect = gui, container, aspect
+        self.slot = gui.add_html("")      # holds the element's order in its container
+        self.handle: viser.GuiPlotlyHandle | None = None
+
+    @property
+    def figure(self):
+        return EMPTY_FIGURE if self.handle is None else self.handle.figure
+
+    @figure.setter
+    def figure(self, figure) -> None:
+        if self.handle is not None:
+            self.handle.figure = figure
+        elif figure is not EMPTY_FIGURE:
+            with self.container:
+                self.handle = self.gui.add_plotly(figure, config=PLOTLY_CONFIG,
+                                                  aspect=self.aspect, order=self.slot.order)
+            self.slot.remove()
+
+
 class AttentionPanel:
     """Attention of one candidate's sequence: layer (each, mean, rollout) x head (each, mean),
     word -> regions for a picked piece, the candidate -> words bars, the whole matrix (values
@@ -237,7 +264,10 @@ class AttentionPanel:
     passes to `show`."""
 
     def __init__(self, gui: viser.GuiApi, num_layers: int, num_heads: int,
-                 options: ViewOptions, on_change: Callable[[], None], explain_by: bool = False):
+                 options: ViewOptions, on_change: Callable[[], None], explain_by: bool = False,
+                 container=None):
+        """`container`: the tab or folder the panel is built in (its figures are added later,
+        on the first candidate shown: LazyPlotly)."""
         self.options = options
         self.method = gui.add_dropdown("Explain by", METHODS) if explain_by else None
         self.layer = gui.add_dropdown("Layer", [LAYERS_MEAN, LAYERS_ROLLOUT]
@@ -249,18 +279,17 @@ class AttentionPanel:
         gui.add_html(text_html("Attention matrix: rows attend to columns, colour scaled to "
                                "its max. Hover for values; drag to zoom, double-click to "
                                "reset."))
-        self.matrix = gui.add_plotly(EMPTY_FIGURE, config=PLOTLY_CONFIG, aspect=MATRIX_ASPECT)
+        self.matrix = LazyPlotly(gui, container or contextlib.nullcontext(), MATRIX_ASPECT)
         self.target_words = gui.add_html("")
         self.word_regions = gui.add_html("")
-        with gui.add_folder("Every layer x head", expand_by_default=False):
+        with gui.add_folder("Every layer x head", expand_by_default=False) as folder:
             gui.add_html(text_html("bertviz's model view of this candidate's sequence, each "
                                    "map scaled to its max; a button selects that layer and "
                                    "head."))
             # off by default: the maps cost about 60 ms a rescore for the demo model and
             # grow with layers x heads (0.8 s for 12 x 12), too much for every typed key
             self.grid_on = gui.add_checkbox("Draw the grid", False)
-            self.grid = gui.add_plotly(EMPTY_FIGURE, config=PLOTLY_CONFIG,
-                                       aspect=num_layers / max(num_heads, 1))
+            self.grid = LazyPlotly(gui, folder, num_layers / max(num_heads, 1))
             for i in range(num_layers):
                 pick = gui.add_button_group(f"layer {i}", [f"head {h}" for h in range(num_heads)])
                 pick.on_click(lambda e, i=i: self.select(i, int(e.target.value.split()[1]),
@@ -366,8 +395,8 @@ def page_frame(gui: viser.GuiApi, scene_api: viser.SceneApi, config: ModelConfig
     gui.main_panel.dock_right()
     gui.main_panel.set_width(controls_width)
     side = gui.add_panel()
-    with side.add_tab("Attention"):
+    with side.add_tab("Attention") as tab:
         attention = AttentionPanel(gui, config.num_layers, config.num_heads, options,
-                                   attention_changed, explain_by)
+                                   attention_changed, explain_by, container=tab)
     side.dock_below(gui.main_panel)
     return image, attention
