@@ -368,3 +368,18 @@ def test_cli_warns_loudly_when_listening_beyond_this_machine(checkpoint):
         _, err = proc.communicate(timeout=60)
     assert "WARNING: listening on 127.0.0.2: anyone who can reach this machine" in err
     assert proc.returncode == 0, err
+
+
+def test_the_matrix_is_added_with_its_first_figure_in_the_place_held_for_it(server, scorer):
+    page = make_page(server, scorer, examples=("",))      # nothing scored: no figure yet
+    matrix, grid = page.attention.matrix, page.attention.grid
+    assert matrix.handle is None and grid.handle is None
+    order, container = matrix.slot.order, matrix.slot._impl.parent_container_id
+    assert container == page.attention.word._impl.parent_container_id   # the Attention tab
+    page.set_instruction("grab the red can")
+    assert matrix.handle is not None and matrix.handle.order == order
+    assert matrix.handle._impl.parent_container_id == container
+    assert grid.handle is None                             # the grid waits for its checkbox
+    page.attention.grid_on.value = True
+    page.attention._draw_grid()
+    assert grid.handle is not None and grid.handle._impl.parent_container_id != container
