@@ -2,7 +2,9 @@
 
     python scripts/make_demo_card.py --run runs/demo --ship
 
-Evaluates RUN/best on the test split (paper-sized) of each domain its data merges, copies RUN/best into
+Evaluates RUN/best on the test split (paper-sized) of each domain its data merges, by the paper's
+per-pair metric and by top-1 (is the best box over the scene's detector regions the target?),
+copies RUN/best into
 core_model/demo_model (with --ship), and writes docs/demo-model.md. Every figure in the card is
 read from the run folder or computed here.
 """
@@ -24,6 +26,8 @@ from core_model.data.dataset import MLUFIDataset
 from core_model.model.checkpoint import load_checkpoint, read_meta
 from core_model.model.paths import BUNDLED_DEMO
 from core_model.scoring.evaluate import accuracy_by_kind, confusion, predict
+from core_model.scoring.referring import score_scenes, summarize
+from core_model.scoring.scorer import Scorer
 
 KEEP = ("config.json", "model.safetensors", "tokenizer")
 
@@ -51,7 +55,9 @@ def main() -> None:
         probs = predict(model, ds)
         m = confusion(np.array([s.label for s in ds.samples]), probs > 0.5)
         kinds = accuracy_by_kind(ds.samples, probs)
-        rows.append((domain, m, kinds))
+        scenes = score_scenes(Scorer(model, tokenizer, meta=meta), ds, split="test",
+                              checkpoint=str(args.run / "best"), progress=False, boxes=False)
+        rows.append((domain, m, kinds, summarize(scenes)))
 
     weights = args.run / "best" / "model.safetensors"
     previous = (shipped_before(args.card.read_text())
@@ -87,16 +93,25 @@ def main() -> None:
               f"On the merged data: validation {100 * summary['validation_accuracy']:.2f} %, "
               f"test {100 * summary['test_accuracy']:.2f} % at the best validation step "
               f"(the paper's protocol).", "",
-              "Per domain, paper-sized test splits:", "",
-              "| domain | n | accuracy [%] | TP | TN | FP | FN |", "|---|---|---|---|---|---|---|"]
-    for domain, m, _ in rows:
+              "Per domain, paper-sized test splits: the paper's per-pair accuracy (each "
+              "candidate against one negative, p > 0.5) and top-1 (per instruction, is the "
+              "argmax over every detector region of the scene the target, IoU >= 0.5):", "",
+              "| domain | n | accuracy [%] | TP | TN | FP | FN | instructions | top-1 [%] | "
+              "regions > 0.5 |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for domain, m, _, top in rows:
         lines.append(f"| {domain} | {m['n']} | {100 * m['accuracy']:.2f} | {m['tp']} | "
-                     f"{m['tn']} | {m['fp']} | {m['fn']} |")
-    for domain, _, kinds in rows:
-        lines += ["", f"By instruction kind, {domain}:", "", "| instructions | n | accuracy [%] |",
-                  "|---|---|---|"]
-        for group, m in sorted(kinds.items(), key=lambda kv: (kv[0] != "all", kv[0])):
-            lines.append(f"| {group} | {m['n']} | {100 * m['accuracy']:.1f} |")
+                     f"{m['tn']} | {m['fp']} | {m['fn']} | {top['all']['n']} | "
+                     f"{100 * top['all']['detector']:.2f} | "
+                     f"{top['all']['detector_above_half']:.2f} |")
+    for domain, _, kinds, top in rows:
+        lines += ["", f"By instruction kind, {domain}:", "",
+                  "| instructions | n | accuracy [%] | instructions (top-1) | top-1 [%] |",
+                  "|---|---|---|---|---|"]
+        for group in sorted(set(kinds) | set(top), key=lambda g: (g != "all", g)):
+            pair, best = kinds.get(group), top.get(group)
+            cells = [str(pair["n"]), f"{100 * pair['accuracy']:.1f}"] if pair else ["-", "-"]
+            cells += [str(best["n"]), f"{100 * best['detector']:.1f}"] if best else ["-", "-"]
+            lines.append(f"| {group} | " + " | ".join(cells) + " |")
     lines += ["", "## Limits", "",
               "- Trained on generated scenes only: on real photos its probabilities are a demo "
               "of the tooling, not a measurement.",
@@ -133,12 +148,13 @@ def write_results_section(results: Path, card: Path, train_config: dict, summary
                f"(both domains together: {summary['sizes']['validation']:,} validation and "
                f"{summary['sizes']['test']:,} test samples). Per domain, on the paper-sized test "
                "splits:", "",
-               "| domain | n | test accuracy [%] | TP | TN | FP | FN |",
-               "|---|---|---|---|---|---|---|"]
-    for domain, m, _ in rows:
+               "| domain | n | test accuracy [%] | TP | TN | FP | FN | top-1 [%] |",
+               "|---|---|---|---|---|---|---|---|"]
+    for domain, m, _, top in rows:
         section.append(f"| {domain} | {m['n']} | {100 * m['accuracy']:.2f} | {m['tp']} | "
-                       f"{m['tn']} | {m['fp']} | {m['fn']} |")
-    tabletop = [m["accuracy"] for domain, m, _ in rows if domain == "tabletop"]
+                       f"{m['tn']} | {m['fp']} | {m['fn']} | "
+                       f"{100 * top['all']['detector']:.2f} ({top['all']['n']} instructions) |")
+    tabletop = [m["accuracy"] for domain, m, _, _ in rows if domain == "tabletop"]
     if tabletop:
         verdict = "meets" if tabletop[0] >= 0.95 else "falls short of"
         section += ["", f"On `tabletop` this {verdict} the 95 % the training issue asks for "

@@ -130,6 +130,10 @@ def test_make_demo_card_writes_the_card_and_the_results_section_from_the_run(tin
     assert f"- steps: {summary['steps']}, best validation at step {summary['best_step']}" in text
     test_size = summary["sizes"]["test"]
     assert re.search(rf"^\| tabletop \| {test_size} \| [\d.]+ \|", text, re.M), text
+    top1 = re.search(rf"^\| tabletop \| {test_size} \| [\d.]+ \|(?: \d+ \|){{5}} "
+                     r"([\d.]+) \| ([\d.]+) \|$", text, re.M)
+    assert top1 and 0 <= float(top1.group(1)) <= 100, text      # top-1 beside the pairs
+    assert re.search(r"^\| all \| \d+ \| [\d.]+ \| \d+ \| [\d.]+ \|$", text, re.M), text
     section = results.read_text()
     assert section.startswith("# Results\n\nbefore\n\n<!-- demo:start -->")
     assert section.endswith("<!-- demo:end -->\n\nafter\n") and "old figures" not in section
