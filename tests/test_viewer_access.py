@@ -136,8 +136,8 @@ def test_typing_fast_shows_only_the_last_instructions_ranking(server, scorer):
     page.session.rescore = lambda text: (time.sleep(0.5), rescore(text))[1]   # a slow model
     shown = []
     redraw = page.redraw
-    page.redraw = lambda: (shown.append((time.perf_counter(), page.session.instruction)),
-                           redraw())
+    page.redraw = lambda *a, **k: (shown.append((time.perf_counter(), page.session.instruction)),
+                                   redraw(*a, **k))
     texts = ["grab the", "grab the red", "grab the red can on the left"]
     for text in texts:
         typed_last = time.perf_counter()

@@ -206,9 +206,9 @@ def test_three_instructions_typed_quickly_show_only_the_last_ranking(browser, ap
     tab = the_page(app, before)
     drawn, redraw = [], tab.redraw
 
-    def logged_redraw() -> None:     # (texts typed so far, the text whose ranking is drawn)
+    def logged_redraw(*args, **kwargs) -> None:   # (texts typed so far, the text drawn)
         drawn.append((tab.typed, tab.session.instruction))
-        redraw()
+        redraw(*args, **kwargs)
     tab.redraw = logged_redraw
     box = page.locator(INSTRUCTION_INPUT)
     for text in texts:
