@@ -24,7 +24,7 @@ import numpy as np
 from .noise import absent_instruction, paraphrase, typo_instruction
 from .pfnpic import DatasetError
 from .samples import stable_seed
-from .synth.catalog import CATALOG, COLOURS
+from .synth.catalog import COLOURS, KIND_NOUNS
 
 PERTURB_KINDS = ("typo", "paraphrase", "absent", "relation")
 
@@ -51,7 +51,7 @@ def perturbed(text: str, info: dict, kind: str, record: dict, position: int,
         kinds = {o.get("kind") for o in objects} - {None}
         colours = {(o.get("attributes") or {}).get("colour") for o in objects} - {None}
         new = absent_instruction(text, info.get("mentions") or {}, kinds, colours,
-                                 {k: s.nouns for k, s in CATALOG.items()}, tuple(COLOURS), rng)
+                                 KIND_NOUNS, tuple(COLOURS), rng)
         return (new, {**info, "perturbed": "absent", "absent": True}) if new else None
     mine = look(objects[position])
     twins = mine is not None and any(look(o) == mine for k, o in enumerate(objects)

@@ -169,12 +169,11 @@ def image_groups(record: ImageRecord, regions: np.ndarray, seed: int = 0, size: 
     absent: the chance of one more group of `size` negatives under the instruction changed to
     name a kind or colour the scene does not contain (info["absent"]): no region is meant."""
     from .noise import absent_instruction, noisy_instruction
-    from .synth.catalog import CATALOG, COLOURS
+    from .synth.catalog import COLOURS, KIND_NOUNS
     rng = np.random.default_rng(stable_seed(seed, record.image_file, "groups"))
     stem = record.image_file.rsplit(".", 1)[0]
     owners = region_owners(record, regions)
     present = scene_contents(record)
-    nouns = {k: spec.nouns for k, spec in CATALOG.items()}
     out: list[Sample] = []
 
     def add(obj, k: int, text: str, info: dict, members: list[tuple[int, int]],
@@ -211,7 +210,7 @@ def image_groups(record: ImageRecord, regions: np.ndarray, seed: int = 0, size: 
                 ious, "")
             if absent > 0 and rng.random() < absent:
                 changed = absent_instruction(instruction, info.get("mentions") or {}, *present,
-                                             nouns, tuple(COLOURS), rng)
+                                             KIND_NOUNS, tuple(COLOURS), rng)
                 if changed is not None:
                     members = rng.choice(len(regions), size=size, replace=len(regions) < size)
                     add(obj, k, changed, {**info, "absent": True},

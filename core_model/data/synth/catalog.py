@@ -80,6 +80,9 @@ CATALOG: dict[str, KindSpec] = {s.name: s for s in (
              "grey"), ("plain", "striped"), thin=True),
 )}
 
+# kind -> the nouns that name it (what an instruction may call it)
+KIND_NOUNS: dict[str, tuple[str, ...]] = {k: spec.nouns for k, spec in CATALOG.items()}
+
 assert tuple(CATALOG) == KINDS
 
 
