@@ -177,7 +177,8 @@ def test_tiny_model_overfits_a_handful_of_samples():
 
 @pytest.mark.parametrize("overrides", [{"share_target_embedder": False}, {"head_source": "target"},
                                        {"image_combine_projection": False},
-                                       {"location_bands": 4}, {"geometry_bias": True}])
+                                       {"location_bands": 4}, {"geometry_bias": True},
+                                       {"geometry_gates": 3}])
 def test_model_variants_run_and_count_their_parameters(overrides):
     base = TargetDependentUniter(make_config("tiny"))
     model = TargetDependentUniter(make_config("tiny", **overrides)).eval()
@@ -273,6 +274,37 @@ def test_geometry_bias_steers_the_target_to_the_regions_on_its_right():
         make_config("tiny", geometry_bias=True, architecture="late-fusion")
 
 
+def test_geometry_gates_start_at_zero_then_follow_the_querys_words(tokenizer):
+    """Fresh gates add nothing (a grown model computes its source's function); once trained,
+    the target's geometry bias in the second layer depends on the instruction, which a plain
+    bias cannot: "left of" and "right of" can look at different sides."""
+    torch.manual_seed(0)
+    model = TargetDependentUniter(make_config("tiny", geometry_gates=3)).eval()
+    plain = TargetDependentUniter(make_config("tiny")).eval()
+    plain.load_state_dict({k: v for k, v in model.state_dict().items()
+                           if not k.startswith("geometry_gates")})
+    batch = make_batch(model)
+    torch.testing.assert_close(model(batch).logits, plain(batch).logits)
+    leave_the_zero_start(model)
+    prepared = Scorer(model, tokenizer).prepare(random_scene(5, model.config.feature_dim))
+
+    def second_layer_bias(text: str) -> torch.Tensor:
+        ids = tokenizer.tokenize(text).ids
+        scene = scene_batch(ids, prepared.regions, prepared.region_loc, range(5),
+                            regions_encoded=True)
+        order = torch.cat([scene.target_index[:, None], scene.context_index], dim=1)
+        text_len = scene.layout.text_len
+        patterns = model.geometry_gates(scene.region_loc[order], text_len)
+        x, mask = model.embed(scene)
+        x, _ = model.layers[0](x, mask, model.geometry_gates.gated(0, patterns[0], x))
+        return model.geometry_gates.gated(1, patterns[1], x)[:, :, text_len, text_len:]
+
+    with torch.no_grad():
+        left, right = (second_layer_bias(f"the cup {side} of the bowl")
+                       for side in ("left", "right"))
+    assert (left - right).abs().max() > 1e-5   # exactly 0 if the mix ignored the words
+
+
 def test_text_side_starts_from_minilm(tokenizer):
     """The demo's text embedder reproduces MiniLM's embeddings through its 64-d bottleneck, its
     layers are MiniLM's first two, and colour words start close to each other."""
@@ -302,15 +334,24 @@ def test_text_side_starts_from_minilm(tokenizer):
                         tokenizer)
 
 
+def leave_the_zero_start(model: TargetDependentUniter) -> None:
+    """Geometry that changes the function: a shortcut that drops it would show."""
+    if model.geometry_bias is not None:
+        torch.nn.init.normal_(model.geometry_bias.mlp[-1].weight, std=0.5)
+    if model.geometry_gates is not None:
+        for mix in model.geometry_gates.mix:
+            torch.nn.init.normal_(mix.weight, std=0.5)
+
+
 @pytest.mark.parametrize("overrides", [dict(head_source="cls"), dict(head_source="target"),
-                                       dict(head_source="target", geometry_bias=True)])
+                                       dict(head_source="target", geometry_bias=True),
+                                       dict(head_source="target", geometry_gates=2)])
 def test_the_last_layer_for_the_heads_token_alone_is_exact(overrides):
     """forward() runs only the head's token through the last layer; the logits must equal those
     of the whole last layer (what output_hidden computes), padding included."""
     torch.manual_seed(0)
     model = TargetDependentUniter(make_config("tiny", num_layers=3, **overrides)).eval()
-    if model.geometry_bias is not None:
-        torch.nn.init.normal_(model.geometry_bias.mlp[-1].weight, std=0.5)   # not the zero start
+    leave_the_zero_start(model)
     batch = make_batch(model, extra_text=2, extra_regions=3)
     with torch.no_grad():
         fast = model(batch).logits
@@ -321,6 +362,8 @@ def test_the_last_layer_for_the_heads_token_alone_is_exact(overrides):
 
 @pytest.mark.parametrize("overrides", [dict(num_layers=2), dict(num_layers=1),
                                        dict(num_layers=2, geometry_bias=True,
+                                            head_source="target"),
+                                       dict(num_layers=2, geometry_bias=True, geometry_gates=2,
                                             head_source="target")])
 def test_a_scenes_shared_first_layer_projections_are_exact(overrides, tokenizer):
     """Scene batches project the tokens every candidate shares once; the probabilities and the
@@ -328,8 +371,7 @@ def test_a_scenes_shared_first_layer_projections_are_exact(overrides, tokenizer)
     import dataclasses
     torch.manual_seed(0)
     model = TargetDependentUniter(make_config("tiny", **overrides)).eval()
-    if model.geometry_bias is not None:
-        torch.nn.init.normal_(model.geometry_bias.mlp[-1].weight, std=0.5)
+    leave_the_zero_start(model)
     prepared = Scorer(model, tokenizer).prepare(random_scene(7, model.config.feature_dim))
     ids = tokenizer.tokenize("grab the red bottle next to the blue can").ids
     shared = scene_batch(ids, prepared.regions, prepared.region_loc, range(7),
@@ -346,12 +388,13 @@ def test_a_scenes_shared_first_layer_projections_are_exact(overrides, tokenizer)
 
 @pytest.mark.parametrize("overrides", [dict(num_layers=2), dict(num_layers=1),
                                        dict(num_layers=3, geometry_bias=True,
+                                            head_source="target"),
+                                       dict(num_layers=3, geometry_gates=2,
                                             head_source="target")])
 def test_maps_of_some_candidates_come_from_the_scoring_pass_exactly(overrides, tokenizer):
     torch.manual_seed(0)
     model = TargetDependentUniter(make_config("tiny", **overrides)).eval()
-    if model.geometry_bias is not None:
-        torch.nn.init.normal_(model.geometry_bias.mlp[-1].weight, std=0.5)
+    leave_the_zero_start(model)
     scorer = Scorer(model, tokenizer, max_batch=4)           # candidates 2 and 5 in two chunks
     scene = random_scene(7, model.config.feature_dim)
     some = scorer.score(scene, "grab the red bottle", attention=[5, 2])

@@ -280,6 +280,10 @@ def test_init_from_a_checkpoint_copies_its_weights(toy, tmp_path):
                           recipe(init=str(tmp_path / "first" / "latest")), InstructionTokenizer())
     assert torch.equal(grown.pooler.weight, source.pooler.weight)
     assert not grown.geometry_bias.mlp[-1].weight.any()
+    gated = initial_model(micro_config(geometry_gates=2),
+                          recipe(init=str(tmp_path / "first" / "latest")), InstructionTokenizer())
+    assert torch.equal(gated.pooler.weight, source.pooler.weight)
+    assert not any(mix.weight.any() for mix in gated.geometry_gates.mix)
     with pytest.raises(CheckpointError, match="geometry_bias is True there, False here"):
         grown_run = tmp_path / "grown"
         train(toy, grown_run, micro_config(geometry_bias=True),
@@ -292,9 +296,10 @@ def test_the_geometry_bias_can_learn_faster_than_the_rest():
     """Its own learning-rate multiplier, for a bias grown at zero on a trained model."""
     from core_model.model.architectures import build_model
     from core_model.training.optimizer import make_optimizer
-    model = build_model(micro_config(geometry_bias=True))
+    model = build_model(micro_config(geometry_bias=True, geometry_gates=2))
     groups = make_optimizer(model, recipe(geometry_lr_scale=10.0)).param_groups
-    geometry = {id(p) for p in model.geometry_bias.parameters()}
+    geometry = {id(p) for p in [*model.geometry_bias.parameters(),
+                                *model.geometry_gates.parameters()]}
     for g in groups:
         inside = {id(p) in geometry for p in g["params"]}
         assert len(inside) == 1 and g["lr_scale"] == (10.0 if inside.pop() else 1.0)

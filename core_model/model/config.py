@@ -41,6 +41,8 @@ class ModelConfig:
     #                                       frequencies, so attention can score relative position
     geometry_bias: bool = False           # an attention bias between two regions from their
     #                                       relative boxes, per layer and head (model.py)
+    geometry_gates: int = 0               # > 0: that many more geometry patterns per head,
+    #                                       mixed by the query token's state (model.py)
     # which network: Target-dependent UNITER or one of Table II's comparisons
     architecture: str = "td-uniter"       # "td-uniter", "late-fusion" or "mtcm"
     # head
@@ -71,6 +73,11 @@ class ModelConfig:
             raise ValueError(f"location_bands must be 0 to 16, not {self.location_bands}")
         if self.geometry_bias and self.architecture != "td-uniter":
             raise ValueError(f"geometry_bias needs the td-uniter sequence layout, not "
+                             f"{self.architecture!r}")
+        if not 0 <= self.geometry_gates <= 16:
+            raise ValueError(f"geometry_gates must be 0 to 16, not {self.geometry_gates}")
+        if self.geometry_gates and self.architecture != "td-uniter":
+            raise ValueError(f"geometry_gates needs the td-uniter sequence layout, not "
                              f"{self.architecture!r}")
         if self.max_text_len < 3:
             raise ValueError("max_text_len must leave room for [CLS], one piece and [SEP]")

@@ -142,19 +142,20 @@ class GeometryBias(nn.Module):
     which "the rightmost banana" and "the cup beside the bowl" are about. Its last layer starts
     at zero, so a model grown from one without it starts out computing the same function."""
 
-    def __init__(self, config: ModelConfig, hidden: int = 64):
+    def __init__(self, config: ModelConfig, hidden: int = 64, per_head: int = 1):
         super().__init__()
-        self.num_layers, self.num_heads = config.num_layers, config.num_heads
+        self.num_layers, self.channels = config.num_layers, config.num_heads * per_head
         self.mlp = nn.Sequential(nn.Linear(9, hidden), nn.GELU(),
-                                 nn.Linear(hidden, config.num_layers * config.num_heads))
+                                 nn.Linear(hidden, config.num_layers * self.channels))
 
     def zero_output(self) -> None:
         nn.init.zeros_(self.mlp[-1].weight)
         nn.init.zeros_(self.mlp[-1].bias)
 
     def forward(self, region_loc: torch.Tensor, text_len: int) -> torch.Tensor:
-        """[B, M, 7] boxes of the target and context tokens -> [layers, B, heads, L, L] with
-        L = text_len + M; zero wherever a word piece is the query or the key."""
+        """[B, M, 7] boxes of the target and context tokens -> [layers, B, channels, L, L] with
+        L = text_len + M (a channel per head); zero wherever a word piece is the query or the
+        key."""
         return self._spread(self._pairs(region_loc), text_len)
 
     def of_scene(self, region_loc: torch.Tensor, order: torch.Tensor, text_len: int
@@ -172,7 +173,40 @@ class GeometryBias(nn.Module):
     def _spread(self, pairs: torch.Tensor, text_len: int) -> torch.Tensor:
         bias = F.pad(pairs.permute(3, 0, 1, 2), (text_len, 0, text_len, 0))
         b, length = bias.shape[1], bias.shape[-1]
-        return bias.view(self.num_layers, self.num_heads, b, length, length).transpose(1, 2)
+        return bias.view(self.num_layers, self.channels, b, length, length).transpose(1, 2)
+
+
+class GeometryGates(GeometryBias):
+    """More geometry patterns per head, mixed by the query token's own state, added to
+    GeometryBias's. Its bias is the same whatever the instruction says, so a head that looks
+    to the right of its query does so for "left of" and "right of" alike, and the model could
+    not tell the two apart (the mirrored-relation probe in scripts/probe_direction_words.py).
+    Here the target token, once it has read the words, chooses the pattern: "left of the cup"
+    can look for a cup on its right. The mixing weights start at zero, so a model grown from
+    one without gates starts out computing the same function."""
+
+    def __init__(self, config: ModelConfig):
+        super().__init__(config, per_head=config.geometry_gates)
+        self.num_heads, self.per_head = config.num_heads, config.geometry_gates
+        self.mix = nn.ModuleList(nn.Linear(config.hidden_size, self.channels)
+                                 for _ in range(config.num_layers))
+
+    def reset(self) -> None:
+        """Patterns of order one (PyTorch's default init: BERT's N(0, 0.02) would make them
+        ~1e-3, and with zero weights both would start too small to grow), zero weights."""
+        for linear in (self.mlp[0], self.mlp[-1]):
+            linear.reset_parameters()
+        for mix in self.mix:
+            nn.init.zeros_(mix.weight)
+            nn.init.zeros_(mix.bias)
+
+    def gated(self, layer: int, patterns: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """Layer `layer`'s patterns [B, channels, L, L] and its input [B, L, H] -> the bias
+        [B, heads, L, L]: per query row, its own weighting of its head's patterns."""
+        b, length = x.shape[0], x.shape[1]
+        weights = self.mix[layer](x).view(b, length, self.num_heads, self.per_head)
+        patterns = patterns.view(b, self.num_heads, self.per_head, length, length)
+        return torch.einsum("bihk,bhkij->bhij", weights.to(patterns.dtype), patterns)
 
 
 class ImageEmbedder(nn.Module):
@@ -305,11 +339,14 @@ class TargetDependentUniter(nn.Module):
                                          else ImageEmbedder(config))
         self.layers = nn.ModuleList(TransformerLayer(config) for _ in range(config.num_layers))
         self.geometry_bias = GeometryBias(config) if config.geometry_bias else None
+        self.geometry_gates = GeometryGates(config) if config.geometry_gates else None
         self.pooler = nn.Linear(config.hidden_size, config.hidden_size)
         self.classifier = nn.Linear(config.hidden_size, config.num_labels)
         self.apply(self._init_weights)
         if self.geometry_bias is not None:
             self.geometry_bias.zero_output()
+        if self.geometry_gates is not None:
+            self.geometry_gates.reset()
 
     @staticmethod
     def _init_weights(module: nn.Module) -> None:
@@ -360,18 +397,24 @@ class TargetDependentUniter(nn.Module):
         output, made by the caller (explanations take gradients with respect to it)."""
         x, key_mask = self.embed(batch, features) if inputs is None else inputs
         layout = batch.layout
-        biases = [None] * len(self.layers)
-        if self.geometry_bias is not None:
-            order = torch.cat([batch.target_index[:, None], batch.context_index], dim=1)
-            biases = (self.geometry_bias.of_scene(batch.region_loc, order, layout.text_len)
-                      if batch.one_scene else
-                      self.geometry_bias(batch.region_loc[order], layout.text_len))
+        order = torch.cat([batch.target_index[:, None], batch.context_index], dim=1)
+
+        def geometry(module: GeometryBias | None) -> list | torch.Tensor:
+            if module is None:
+                return [None] * len(self.layers)
+            return (module.of_scene(batch.region_loc, order, layout.text_len) if batch.one_scene
+                    else module(batch.region_loc[order], layout.text_len))
+
+        biases, patterns = geometry(self.geometry_bias), geometry(self.geometry_gates)
         attentions = []
         last = len(self.layers) - 1
         # a scene's candidates differ only at the target token until the first layer mixes it in
         shared = (layout.target if batch.one_scene and x.shape[0] > 1
                   and not self.training else None)   # dropout would make the rows differ
         for i, (layer, bias) in enumerate(zip(self.layers, biases, strict=True)):
+            if self.geometry_gates is not None:
+                gated = self.geometry_gates.gated(i, patterns[i], x)
+                bias = gated if bias is None else bias + gated
             x, probs = layer(x, key_mask, bias, only if i == last else None,
                              shared if i == 0 else None, maps_of)
             if output_attentions or maps_of is not None:
