@@ -18,6 +18,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="failures: FP and FN, as in the paper's error analysis (default)")
     p.add_argument("--predictions", default=None,
                    help="a `tdu eval` predictions file; default: compute them here")
+    p.add_argument("--scenes", default=None, metavar="FILE",
+                   help="the `tdu eval` top-1 file whose scene logits to draw instead of scoring "
+                        "each scene again (default: top1-SPLIT.jsonl beside --predictions, when "
+                        "there); a scene whose candidate does not score as it says is rescored")
     p.add_argument("--size", default="paper",
                    help="samples when computing predictions: paper, all or a count (as tdu eval)")
     p.add_argument("--data-seed", type=int, default=None,
@@ -54,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
         compute_predictions,
         load_predictions,
         open_split,
+        scene_logits,
         select,
     )
 
@@ -76,13 +81,16 @@ def run(args: argparse.Namespace) -> int:
         predictions = (load_predictions(args.predictions, dataset) if args.predictions
                        else compute_predictions(scorer, dataset, checkpoint))
         chosen = select(predictions, args.only)
+        scenes = scenes_file(args)
+        scored = scene_logits(scenes, args.split) if scenes is not None else None
         summary = write_recording(
             out, scorer, cases(dataset, chosen), total=len(chosen), labels=labels,
             key=lambda r: LabelKey.of(args.data, args.split, r.id, checkpoint),
             budget=budget, name=f"{checkpoint.name} {args.split} {args.only}",
             properties={"checkpoint": checkpoint.resolve(),
                         "data": Path(args.data).resolve(), "split": args.split,
-                        "only": args.only}, explain=args.explain, progress=not args.quiet)
+                        "only": args.only}, explain=args.explain, progress=not args.quiet,
+            scored=scored)
     except (CheckpointError, DataConfigError, SceneError, SourceError, LabelStoreError,
             TokenizerError, BackboneError, OSError) as exc:
         print(f"tdu record: {exc}", file=sys.stderr)
@@ -91,6 +99,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"recorded {summary.samples} of {len(predictions)} predictions ({failures} failures) "
           f"to {out}: {summary.bytes / 1e6:.2f} MB, {summary.kb_per_sample:.0f} KB per sample, "
           f"{summary.samples / max(summary.seconds, 1e-9):.1f} samples/s")
+    if scored is not None:
+        print(f"scene scores of {summary.reused} (image, instruction) pairs taken from "
+              f"{scenes}", file=sys.stderr)
     if summary.mismatched:
         print(f"warning: for {len(summary.mismatched)} samples (e.g. {summary.mismatched[0]}) "
               f"the scene's p differs from the predictions file's: was it made by another "
@@ -100,3 +111,13 @@ def run(args: argparse.Namespace) -> int:
           f"--web-viewer-port 9090 --port 9876 {out}\n"
           f"  then open http://127.0.0.1:9090/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9876%2Fproxy")
     return 0
+
+
+def scenes_file(args: argparse.Namespace) -> Path | None:
+    """--scenes, or `tdu eval`'s default top-1 file beside --predictions when it exists."""
+    if args.scenes:
+        return Path(args.scenes)
+    if args.predictions:
+        beside = Path(args.predictions).with_name(f"top1-{args.split}.jsonl")
+        return beside if beside.is_file() else None
+    return None

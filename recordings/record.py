@@ -9,8 +9,9 @@ failure of a td-uniter model also gets why its candidate got its p (recordings/e
 relevance and occlusion of its words and regions as heatmaps and a table, which the suggestion
 may cite. Off by default: it makes a failure about 3x slower to record (docs/benchmarks.md).
 
-The whole scene is scored once per sample (one batch), so the boxes show what the model thinks
-of every region, not only of the scored candidate.
+The whole scene is scored once per (image, instruction) (one batch), so the boxes show what the
+model thinks of every region, not only of the scored candidate; `tdu eval`'s top-1 pass has
+already scored it, and its logits, when given, spare that pass.
 """
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ class RecordSummary:
     bytes: int
     seconds: float
     mismatched: list[str]   # sample ids whose scene p differs from the predictions' p
+    reused: int = 0         # scenes drawn from `tdu eval`'s logits instead of scored again
 
     @property
     def kb_per_sample(self) -> float:
@@ -80,11 +82,14 @@ def write_recording(path: str | Path, scorer: Scorer, cases: Iterable[Case], *, 
                     key: Callable[[Prediction], LabelKey] | None = None,
                     budget: Budget = Budget(),
                     name: str = "tdu failures", properties: dict | None = None,
-                    explain: bool = False, progress: bool = True) -> RecordSummary:
+                    explain: bool = False, progress: bool = True,
+                    scored: dict[tuple[str, str], np.ndarray] | None = None) -> RecordSummary:
     """Log every case and write `path` (first to a temporary file, so a run that stops half-way
     never leaves a truncated recording under the real name). With `labels`, `key(prediction)`
     gives the LabelKey to look each sample's label up by; `explain`: explain each failure (about
-    three scene scorings more per failure: relevance, and occlusion of each word and region)."""
+    three scene scorings more per failure: relevance, and occlusion of each word and region);
+    `scored`: (image file, instruction) -> the scene's logits from `tdu eval`
+    (recordings/source.py `scene_logits`), drawn instead of scoring the scene again."""
     if labels is not None and key is None:
         raise ValueError("labels need a key function: prediction -> LabelKey")
     path = Path(path)
@@ -100,7 +105,7 @@ def write_recording(path: str | Path, scorer: Scorer, cases: Iterable[Case], *, 
     if properties:
         rec.send_property("tdu", rr.AnyValues(**{k: str(v) for k, v in properties.items()}))
     mismatched, count = [], 0
-    cache = SceneCache(scorer, budget, explain)
+    cache = SceneCache(scorer, budget, explain, scored)
     try:
         for step, case in enumerate(tqdm(cases, total=total, desc="recording", unit="sample",
                                          disable=not progress)):
@@ -116,7 +121,7 @@ def write_recording(path: str | Path, scorer: Scorer, cases: Iterable[Case], *, 
     rec.disconnect()
     tmp.replace(path)
     return RecordSummary(path, count, path.stat().st_size, time.perf_counter() - start,
-                         mismatched)
+                         mismatched, cache.reused)
 
 
 class SceneCache:
@@ -124,11 +129,14 @@ class SceneCache:
     each of its instructions. `cases` yields an image's samples in a run, and the samples of
     one (image, instruction) differ only in the candidate, so one scoring serves them all."""
 
-    def __init__(self, scorer: Scorer, budget: Budget, explain: bool = False):
+    def __init__(self, scorer: Scorer, budget: Budget, explain: bool = False,
+                 scored: dict[tuple[str, str], np.ndarray] | None = None):
         self.scorer, self.budget = scorer, budget
         # relevance and occlusion read attention over [text; target; context]
         self.explain = explain and scorer.config.architecture == "td-uniter"
         self.image_file: str | None = None
+        self.scored = scored if scorer.config.architecture == "td-uniter" else None
+        self.reused = 0   # scenes drawn from `scored`, their candidate alone scored here
 
     def enter(self, image_file: str, scene: Scene) -> None:
         if image_file != self.image_file:
@@ -137,11 +145,19 @@ class SceneCache:
             self.prepared = self.scorer.prepare(scene)
 
     def score(self, instruction: str, candidate: int) -> ScoreResult:
-        """The instruction's scores; the first candidate's maps come from the same pass."""
+        """The instruction's scores; the first candidate's maps come from the same pass. With
+        the scene's logits from `tdu eval`, only that candidate is scored (a check that they
+        are this checkpoint's, and its maps); when it disagrees, the whole scene is."""
         if instruction not in self.results:
-            maps = [candidate] if self.scorer.config.architecture == "td-uniter" else False
-            self.results[instruction] = self.scorer.score(self.prepared, instruction,
-                                                          attention=maps)
+            logits = (self.scored or {}).get((self.image_file, instruction))
+            result = (self.scorer.reuse(self.prepared, instruction, logits, candidate)
+                      if logits is not None else None)
+            if result is None:
+                maps = [candidate] if self.scorer.config.architecture == "td-uniter" else False
+                result = self.scorer.score(self.prepared, instruction, attention=maps)
+            else:
+                self.reused += 1
+            self.results[instruction] = result
         return self.results[instruction]
 
 

@@ -22,6 +22,7 @@ from core_model.scoring.predictions import (
     predictions_of,
     read_predictions,
 )
+from core_model.scoring.referring import is_top1_file, read_scenes
 from core_model.scoring.scorer import Scorer
 
 
@@ -76,6 +77,20 @@ def load_predictions(path: str | Path, dataset: MLUFIDataset) -> list[Prediction
                               f"{list(r.cand_box)} there but r{sample.cand_idx} "
                               f"{sample.cand_box} here (another detector seed?)")
     return records
+
+
+def scene_logits(path: str | Path, split: str) -> dict[tuple[str, str], np.ndarray]:
+    """(image file, instruction) -> [N, 2] logits of every detector region, from a `tdu eval`
+    top-1 file of this split: the scene scoring a recording would otherwise repeat per failure.
+    Files written before the logits were kept give none."""
+    if not is_top1_file(path):
+        raise SourceError(f"{path} is not a `tdu eval` top-1 file")
+    try:
+        scenes = read_scenes(path)
+    except (OSError, ValueError) as exc:
+        raise SourceError(f"cannot read the top-1 file {path}: {exc}") from exc
+    return {(s.image_file, s.instruction): np.asarray(s.detector.logits, np.float32)
+            for s in scenes if s.split == split and s.detector.logits is not None}
 
 
 def select(predictions: list[Prediction], only: str) -> list[Prediction]:

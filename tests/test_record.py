@@ -113,6 +113,48 @@ def test_a_failure_recording_matches_the_eval_output(run, tmp_path, capsys):
         assert len(blobs) == len(failures) and all(len(b) > 100 for b in blobs)
 
 
+def test_a_recording_draws_evals_scene_scores_and_rescores_those_that_disagree(run, tmp_path,
+                                                                              capsys):
+    """`tdu eval`'s top-1 file beside the predictions holds every candidate's logits: the
+    recording draws them instead of scoring each scene again, the same boxes and bars as a
+    recording that scores; a file whose logits another model wrote is caught and rescored."""
+    data, ckpt, preds = run
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    (alone / "p.jsonl").write_text((ckpt / "predictions-test.jsonl").read_text())
+    doctored = tmp_path / "doctored.jsonl"
+    lines = [json.loads(x) for x in (ckpt / "top1-test.jsonl").read_text().splitlines()]
+    for line in lines:
+        line["detector"]["logits"] = [[0.0, 3.0] for _ in line["detector"]["logits"]]
+    doctored.write_text("".join(json.dumps(x) + "\n" for x in lines))
+    common = ["record", "--checkpoint", str(ckpt), "--data", str(data), "--split", "test",
+              "--quiet"]
+    recorded = {}
+    for name, extra in (("scored", ["--predictions", str(alone / "p.jsonl")]),
+                        ("reused", ["--predictions", str(ckpt / "predictions-test.jsonl")]),
+                        ("doctored", ["--predictions", str(alone / "p.jsonl"),
+                                      "--scenes", str(doctored)])):
+        assert tdu(common + extra + ["-o", str(tmp_path / f"{name}.rrd")]) == 0
+        recorded[name] = (RrdReader(tmp_path / f"{name}.rrd").stream().collect(),
+                          capsys.readouterr().err)
+    scenes = {(r.image_file, r.instruction) for r in preds if r.is_failure}
+    assert "scene scores" not in recorded["scored"][1]
+    assert f"scene scores of {len(scenes)} (image, instruction) pairs" in recorded["reused"][1]
+    assert "scene scores of 0 " in recorded["doctored"][1]
+    assert "differs from the predictions" not in "".join(err for _, err in recorded.values())
+    reference = recorded["scored"][0]
+    for name in ("reused", "doctored"):
+        store = recorded[name][0]
+        for entity, component in ((bp.SCORES, "BarChart:values"),
+                                  (bp.ATTENTION, "Tensor:data")):
+            _, want = column(reference, entity, component)
+            _, got = column(store, entity, component)
+            assert len(got) == len(want) == sum(r.is_failure for r in preds)
+            for a, b in zip(got, want, strict=True):
+                np.testing.assert_allclose(np.asarray(a["buffer"], np.float32),
+                                           np.asarray(b["buffer"], np.float32), atol=1e-3)
+
+
 def test_recording_everything_computes_the_same_predictions(run, tmp_path):
     data, ckpt, preds = run
     out = tmp_path / "all.rrd"

@@ -15,6 +15,8 @@ from core_model.cli import main
 from core_model.data.boxes import iou_matrix
 from core_model.data.dataset import MLUFIDataset
 from core_model.model.paths import BUNDLED_DEMO
+from core_model.scoring.calibration import probabilities
+from core_model.scoring.scorer import Scorer
 from core_model.scoring.referring import (
     ReferringScene,
     SetOutcome,
@@ -68,7 +70,9 @@ class PickingScorer:
 
     def score(self, scene, instruction):
         ious = iou_matrix(scene.boxes, np.array([self.pick(instruction)], np.float32))[:, 0]
-        return SimpleNamespace(probs=0.9 * ious + 0.05)
+        probs = 0.9 * ious + 0.05
+        margin = np.log(probs / (1 - probs))
+        return SimpleNamespace(probs=probs, logits=np.stack([0 * margin, margin], axis=1))
 
 
 def scenes_of(scorer, root, tokenizer):
@@ -204,6 +208,11 @@ def test_eval_prints_and_writes_top1_and_compare_reads_it(tmp_path, capsys):
     assert "top-1 (the best box" in text and "top-1 records:" in text
     records = read_scenes(tmp_path / "top1-test.jsonl")
     assert len(records) == 4 and len({r.id for r in records}) == 4   # 8 samples: 4 scenes
+    temperature = Scorer.from_checkpoint(BUNDLED_DEMO).temperature
+    for r in records:   # every candidate's logits, for `tdu record` to draw the scene from
+        p = probabilities(np.array(r.detector.logits), temperature)
+        assert p.max() == pytest.approx(r.detector.p, abs=1e-4)
+        assert int(p.argmax()) in r.detector.best
     assert main(common + ["--json", "--top1-out", str(tmp_path / "t.jsonl")]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["top1"]["all"]["n"] == 4 and out["top1_records"] == str(tmp_path / "t.jsonl")

@@ -10,7 +10,8 @@ the scene lacks, info "absent", right when no region passes 0.5), on two candida
 - "detector": the simulated detector's regions the dataset scores (the realistic case);
 - "boxes": the annotated object boxes, one per object, right when the argmax is the target's
   own box. A model reading precomputed features has none for these boxes: None there.
-It also counts the regions above 0.5 of each scene, which the paper's metric rewards.
+It also counts the regions above 0.5 of each scene, which the paper's metric rewards, and keeps
+every candidate's logits, so `tdu record` can draw a failure's scene without scoring it again.
 
 Cost: one `Scorer.prepare` per image and candidate set (the region encoder over its regions)
 and one `Scorer.score` per (image, instruction) and set: N candidate sequences of
@@ -51,6 +52,8 @@ class SetOutcome:
     best: tuple[int, ...]   # the regions with the top p (a tie holds several)
     p: float                # the top p
     above_half: int         # regions with p > 0.5
+    logits: tuple[tuple[float, float], ...] | None = None   # every candidate's, rounded to
+    #                         1e-5: `tdu record` draws a failure's scene from them unscored
 
 
 @dataclass(frozen=True)
@@ -89,8 +92,11 @@ class ReferringScene:
             for name in CANDIDATE_SETS:
                 if fields[name] is not None:
                     o = fields[name]
-                    fields[name] = SetOutcome(right=bool(o["right"]), best=tuple(o["best"]),
-                                              p=float(o["p"]), above_half=int(o["above_half"]))
+                    logits = o.get("logits")   # files written before they were kept lack them
+                    fields[name] = SetOutcome(
+                        right=bool(o["right"]), best=tuple(o["best"]), p=float(o["p"]),
+                        above_half=int(o["above_half"]),
+                        logits=None if logits is None else tuple(map(tuple, logits)))
         except (KeyError, TypeError) as exc:
             raise ValueError(f"a top-1 record lacks or mistypes {exc}") from exc
         return cls(**fields)
@@ -108,27 +114,32 @@ def referring_groups(info: dict) -> list[str]:
     return groups
 
 
-def _outcome(probs: np.ndarray, right: bool, best: tuple[int, ...]) -> SetOutcome:
+def _outcome(probs: np.ndarray, right: bool, best: tuple[int, ...],
+             logits: np.ndarray | None) -> SetOutcome:
+    kept = (None if logits is None else
+            tuple((round(float(a), 5), round(float(b), 5)) for a, b in np.asarray(logits)))
     return SetOutcome(right=right, best=best, p=float(probs.max()),
-                      above_half=int((probs > 0.5).sum()))
+                      above_half=int((probs > 0.5).sum()), logits=kept)
 
 
 def detector_outcome(probs: np.ndarray, boxes: np.ndarray, target_box: Any,
-                     absent: bool = False) -> SetOutcome:
+                     absent: bool = False, logits: np.ndarray | None = None) -> SetOutcome:
     """Top-1 on the detector's regions: `top1`'s IoU rule, or none above 0.5 (`absent`)."""
     t = top1(probs, boxes, target_box)
     probs = np.asarray(probs, np.float64)
-    return _outcome(probs, bool(probs.max() <= 0.5) if absent else t.correct, t.best)
+    return _outcome(probs, bool(probs.max() <= 0.5) if absent else t.correct, t.best, logits)
 
 
-def box_outcome(probs: np.ndarray, target: int, absent: bool = False) -> SetOutcome:
+def box_outcome(probs: np.ndarray, target: int, absent: bool = False,
+                logits: np.ndarray | None = None) -> SetOutcome:
     """Top-1 on the annotated boxes: right when the argmax is the target's own box alone, or
     none above 0.5 (`absent`)."""
     probs = np.asarray(probs, np.float64).reshape(-1)
     if not 0 <= target < len(probs):
         raise IndexError(f"target box {target} of {len(probs)} annotated boxes")
     best = tuple(int(k) for k in np.flatnonzero(probs == probs.max()))
-    return _outcome(probs, bool(probs.max() <= 0.5) if absent else best == (target,), best)
+    return _outcome(probs, bool(probs.max() <= 0.5) if absent else best == (target,), best,
+                    logits)
 
 
 def score_scenes(scorer: Scorer, dataset: MLUFIDataset, *, split: str, checkpoint: str,
@@ -153,18 +164,22 @@ def score_scenes(scorer: Scorer, dataset: MLUFIDataset, *, split: str, checkpoin
         annotated = scorer.prepare(dataset.object_scene(name, scene.image)) if boxes_too else None
         position = {o.index: k for k, o in enumerate(record.objects)}
         for sample in by_pair.values():
-            det = scorer.score(detector, sample.instruction).probs
+            det = scorer.score(detector, sample.instruction)
             absent = bool(sample.info.get("absent"))
-            box = (box_outcome(scorer.score(annotated, sample.instruction).probs,
-                               position[sample.object_index], absent)
-                   if annotated is not None else None)
+            if annotated is not None:
+                on_boxes = scorer.score(annotated, sample.instruction)
+                box = box_outcome(on_boxes.probs, position[sample.object_index], absent,
+                                  on_boxes.logits)
+            else:
+                box = None
             out.append(ReferringScene(
                 id=sample.id.rsplit("-r", 1)[0], split=split, image_file=name,
                 instruction=sample.instruction, object_index=sample.object_index,
                 instruction_index=sample.instruction_index,
                 domain=record.extra.get("domain") or dataset.domain, info=sample.info,
                 checkpoint=checkpoint,
-                detector=detector_outcome(det, scene.boxes, sample.gt_box, absent),
+                detector=detector_outcome(det.probs, scene.boxes, sample.gt_box, absent,
+                                          det.logits),
                 boxes=box))
             bar.update()
     bar.close()

@@ -18,6 +18,7 @@ from ..model.model import TargetDependentUniter
 from ..model.tokenizer import Encoding, InstructionTokenizer
 from .calibration import margins, probabilities
 from .explain import Explanation, explain_candidates
+from .predictions import P_TOLERANCE
 
 # Activations a forward may hold at once, per chunk of candidates: 300 regions (the most a
 # Scene takes) score in a few hundred MB instead of one batch of several GB.
@@ -173,19 +174,45 @@ class Scorer:
                                 strict=True))
         logit = torch.cat(logits)
 
-        def compute_maps(candidates: list[int]) -> dict[int, np.ndarray]:
-            with torch.inference_mode():
-                out = self._forward(prepared, encoding, candidates, False,
-                                    torch.arange(len(candidates)))
-            stacked = torch.stack(out.attentions, dim=1).float().numpy()
-            return dict(zip(candidates, stacked, strict=True))
+        return self._result(prepared, encoding, logit.numpy(), layout, maps,
+                            torch.cat(full).numpy() if attention is True else None)
 
+    def _result(self, prepared: PreparedScene, encoding: Encoding, logits: np.ndarray,
+                layout: SequenceLayout, maps: dict[int, np.ndarray],
+                attention: np.ndarray | None = None) -> ScoreResult:
         return ScoreResult(
             instruction=encoding.text, encoding=encoding,
-            probs=probabilities(logit.numpy(), self.temperature), logits=logit.numpy(),
-            layout=layout,
-            attention=torch.cat(full).numpy() if attention is True else None, maps=maps,
-            compute_maps=compute_maps if self.config.architecture == "td-uniter" else None)
+            probs=probabilities(logits, self.temperature), logits=logits, layout=layout,
+            attention=attention, maps=maps,
+            compute_maps=((lambda ks: self.candidates(prepared, encoding, ks)[1])
+                          if self.config.architecture == "td-uniter" else None))
+
+    @torch.inference_mode()
+    def candidates(self, prepared: PreparedScene, instruction: str | Encoding,
+                   candidates: list[int]) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+        """These candidates' logits [k, 2] and maps [layers, heads, L, L], their sequences
+        alone through the model (every region still their context)."""
+        encoding = self.encode(instruction)
+        out = self._forward(prepared, encoding, candidates, False, torch.arange(len(candidates)))
+        stacked = torch.stack(out.attentions, dim=1).float().numpy()
+        return out.logits.float().numpy(), dict(zip(candidates, stacked, strict=True))
+
+    def reuse(self, prepared: PreparedScene, instruction: str | Encoding, logits: np.ndarray,
+              check: int) -> ScoreResult | None:
+        """A ScoreResult from a scene's logits scored before (`tdu eval`'s top-1 pass keeps
+        them), checked by scoring candidate `check` alone, whose maps it keeps. None when that
+        candidate's p differs (another checkpoint made them) or the region count does."""
+        encoding = self.encode(instruction)
+        logits = np.asarray(logits, np.float32)
+        n = prepared.region_loc.shape[0]
+        if logits.shape != (n, 2) or not 0 <= check < n:
+            return None
+        own, maps = self.candidates(prepared, encoding, [check])
+        fresh, stored = probabilities(np.concatenate([own, logits[check:check + 1]]),
+                                      self.temperature)
+        if abs(fresh - stored) > P_TOLERANCE:
+            return None
+        return self._result(prepared, encoding, logits, SequenceLayout(len(encoding), n), maps)
 
     def explain(self, scene: Scene | PreparedScene, instruction: str | Encoding,
                 candidates: Collection[int] | None = None) -> Explanation:
