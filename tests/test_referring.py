@@ -16,7 +16,6 @@ from core_model.data.boxes import iou_matrix
 from core_model.data.dataset import MLUFIDataset
 from core_model.model.paths import BUNDLED_DEMO
 from core_model.scoring.calibration import probabilities
-from core_model.scoring.scorer import Scorer
 from core_model.scoring.referring import (
     ReferringScene,
     SetOutcome,
@@ -29,6 +28,7 @@ from core_model.scoring.referring import (
     summarize,
     write_scenes,
 )
+from core_model.scoring.scorer import Scorer
 
 from .toydata import make_toy_dataset
 
