@@ -1,6 +1,6 @@
 """Robustness sets (`tdu data perturb`): one split of a generated folder with its instructions
 changed one way, for evaluation only; `tdu eval --data OUT --split SPLIT` scores them like any
-split. Images are not copied: OUT/image_file links to the source's.
+split. Images are not copied (OUT/image_file links to the source's) except for "camera".
 
 - typo: every instruction with 1-2 character edits in 1-2 content words (`typo_instruction`);
 - paraphrase: the instructions that contain a phrase of PARAPHRASE_SYNONYMS, with every such
@@ -9,7 +9,10 @@ split. Images are not copied: OUT/image_file links to the source's.
   the top-1 metric ask that no region pass 0.5;
 - relation: the instructions that need context and whose target has a look-alike in the scene
   (same kind, colour, pattern and size), unchanged: only relation, extreme or place words
-  separate the two.
+  separate the two;
+- camera: every instruction unchanged, every image redrawn through a camera and lighting the
+  generator never renders (core_model/data/camera.py), its boxes moved with it; the images
+  are written to OUT/image_file.
 """
 
 from __future__ import annotations
@@ -19,14 +22,17 @@ import os
 import shutil
 from pathlib import Path
 
+import cv2
 import numpy as np
 
+from .camera import DEFAULT_CAMERA, CameraSettings, camera_variant
 from .noise import absent_instruction, paraphrase, typo_instruction
 from .pfnpic import DatasetError
 from .samples import stable_seed
+from .scene import load_image
 from .synth.catalog import COLOURS, KIND_NOUNS
 
-PERTURB_KINDS = ("typo", "paraphrase", "absent", "relation")
+PERTURB_KINDS = ("typo", "paraphrase", "absent", "relation", "camera")
 
 
 def look(obj: dict) -> tuple | None:
@@ -43,6 +49,8 @@ def perturbed(text: str, info: dict, kind: str, record: dict, position: int,
     if kind == "typo":
         new, edits = typo_instruction(text, rng)
         return (new, {**info, "perturbed": "typo", "typo_edits": edits}) if edits else None
+    if kind == "camera":
+        return text, {**info, "perturbed": "camera"}
     if kind == "paraphrase":
         new, count = paraphrase(text, rng)
         return (new, {**info, "perturbed": "paraphrase"}) if count else None
@@ -83,6 +91,8 @@ def perturb_split(source: str | Path, out: str | Path, kind: str, split: str = "
         record = json.loads(line)
         images += 1
         rng = np.random.default_rng(stable_seed(seed, kind, record.get("image_file")))
+        if kind == "camera":
+            redraw(record, source / "image_file", out / "image_file", rng)
         for position, obj in enumerate(record.get("objects", [])):
             infos = obj.get("instruction_info") or [{} for _ in obj.get("instructions", [])]
             texts, new_infos = [], []
@@ -100,5 +110,24 @@ def perturb_split(source: str | Path, out: str | Path, kind: str, split: str = "
     meta = json.loads(meta_file.read_text()) if meta_file.is_file() else {"domain": "tabletop"}
     meta["perturbed"] = {"kind": kind, "split": split, "seed": seed, "source": str(source)}
     (out / "synth.json").write_text(json.dumps(meta, indent=2))
-    os.symlink((source / "image_file").resolve(), out / "image_file")
+    if kind != "camera":
+        os.symlink((source / "image_file").resolve(), out / "image_file")
     return {"images": images, "instructions_in": total, "instructions_out": sum(kept)}
+
+
+def redraw(record: dict, images_in: Path, images_out: Path, rng: np.random.Generator,
+           settings: CameraSettings = DEFAULT_CAMERA) -> None:
+    """Write the record's image through another camera and move its objects' boxes."""
+    name = record["image_file"]
+    image = load_image(images_in / name)
+    objects = record.get("objects", [])
+    boxes = np.array([[o["bbox"]["x"], o["bbox"]["y"], o["bbox"]["x"] + o["bbox"]["width"],
+                       o["bbox"]["y"] + o["bbox"]["height"]] for o in objects], np.float64)
+    image, boxes = camera_variant(image, boxes, rng, settings)
+    for obj, (x1, y1, x2, y2) in zip(objects, boxes, strict=True):
+        obj["bbox"] = {"x": round(float(x1)), "y": round(float(y1)),
+                       "width": max(1, round(float(x2 - x1))),
+                       "height": max(1, round(float(y2 - y1)))}
+    images_out.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(images_out / name), cv2.cvtColor(image, cv2.COLOR_RGB2BGR)):
+        raise DatasetError(f"cannot write {images_out / name}")
