@@ -5,7 +5,8 @@ The generated scenes all come out of one renderer with one camera, so a region e
 learn its exact pixels; a real robot's camera differs in every one of these. `camera_variant`
 redraws an image (and its boxes, which a viewpoint change moves) with settings drawn from a
 `CameraSettings`, for `tdu data perturb --kind camera` (core_model/data/perturb.py) and for
-measuring how much of the encoder's kind and colour accuracy survives (bench/bench_camera.py).
+measuring how much of the encoder's kind and colour accuracy survives
+(scripts/probe_region_encoder.py).
 """
 
 from __future__ import annotations
