@@ -383,3 +383,27 @@ def test_the_matrix_is_added_with_its_first_figure_in_the_place_held_for_it(serv
     page.attention.grid_on.value = True
     page.attention._draw_grid()
     assert grid.handle is not None and grid.handle._impl.parent_container_id != container
+
+
+def test_a_new_tabs_figures_follow_its_first_rows(server, scorer, monkeypatch):
+    """viser sends plotly.js with the first figure, and the browser parsed it before painting
+    the rows: a tab's first ranking goes out alone, its figures a moment later, once."""
+    import time
+
+    from viewer import app
+    monkeypatch.setattr(app, "FIRST_FIGURES_AFTER_S", 0.3)
+    page = make_page(server, scorer)
+    assert page.table.rows and page.attention.matrix.handle is None
+    deadline = time.monotonic() + 10
+    while page.attention.matrix.handle is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert page.attention.matrix.handle is not None
+    early = make_page(server, scorer)
+    early.pick(1)                 # the user acts first: figures now, and the timer adds none
+    assert early.attention.matrix.handle is not None
+    drawn = []
+    monkeypatch.setattr(early.attention, "show", lambda *a: drawn.append(a))
+    time.sleep(0.6)
+    assert not drawn
+    page.close()
+    early.close()

@@ -37,6 +37,10 @@ from .whatif import WhatIf, drop_box, hide_word, other_instruction
 from .whatif_panel import WhatIfPanel
 
 DEBOUNCE_S = 0.08              # viser sends every keystroke; score once typing pauses
+# A new tab's attention figures wait this long after its first rows: viser sends plotly.js
+# (3.5 MB) with the first figure, and a browser that parses it before painting showed the
+# rows 1.5-2 s later (bench/bench_viewer_load.py, docs/benchmarks.md).
+FIRST_FIGURES_AFTER_S = 1.5
 MAX_UPLOAD_BYTES = 20_000_000
 MAX_UPLOAD_PIXELS = 25_000_000
 
@@ -137,7 +141,11 @@ class InteractivePage:
                                     lambda: self.session.selected,
                                     lambda: self.session.loaded.display, download)
         self.edit_panel.reset(CandidateEdits.of(start.scene), start.examples)
-        self.set_instruction(self.instruction.text.value)
+        self.figures_shown = False
+        self.set_instruction(self.instruction.text.value, attention=False)
+        self.first_figures = threading.Timer(FIRST_FIGURES_AFTER_S, self._first_figures)
+        self.first_figures.daemon = True
+        self.first_figures.start()
         if camera is not None:
             self._fit_camera()
             camera.on_update(self._camera_moved)
@@ -154,9 +162,11 @@ class InteractivePage:
         else:
             self.scoring.submit(id(self), lambda: self.set_instruction(text, version))
 
-    def set_instruction(self, text: str, version: int | None = None) -> None:
-        """Score `text` and redraw; a result whose instruction was retyped meanwhile (`version`
-        older than `typed`) is dropped, so the page never shows a stale ranking."""
+    def set_instruction(self, text: str, version: int | None = None,
+                        attention: bool = True) -> None:
+        """Score `text` and redraw (the attention panel too, with `attention`); a result whose
+        instruction was retyped meanwhile (`version` older than `typed`) is dropped, so the page
+        never shows a stale ranking."""
         with self.lock:
             t0 = time.perf_counter()
             try:
@@ -170,7 +180,12 @@ class InteractivePage:
                 self.attention.set_words(None)
                 self.whatif.set_words(None)
                 self.instruction.show(None, error=str(exc))
-            self.redraw(started=t0)
+            self.redraw(attention=attention, started=t0)
+
+    def _first_figures(self) -> None:
+        with self.lock:
+            if not self.figures_shown:
+                self._show_attention()
 
     def pick(self, k: int | None) -> None:
         with self.lock:
@@ -263,6 +278,7 @@ class InteractivePage:
     def close(self) -> None:
         """The tab went away: drop a pending rescore."""
         self.debounce.cancel()
+        self.first_figures.cancel()
         if self.scoring is not None:
             self.scoring.cancel(id(self))
 
@@ -292,7 +308,12 @@ class InteractivePage:
         self._show_status()
         if attention:
             self.flush()
-            self.attention.show(s.result, s.selected, s.explained())
+            self._show_attention()
+
+    def _show_attention(self) -> None:
+        s = self.session
+        self.attention.show(s.result, s.selected, s.explained())
+        self.figures_shown = True
 
     def _show_status(self) -> None:
         s, ld = self.session, self.session.loaded
