@@ -1,7 +1,8 @@
-"""How much of the region encoder's kind and colour knowledge survives another camera? A linear
-probe (softmax regression) on the frozen encoder's features of the annotated object boxes of a
-training split, tested on other folders' splits: the clean test scenes and the same scenes
-through `tdu data perturb --kind camera` (core_model/data/camera.py).
+"""How much of the region encoder's kind and colour knowledge survives another camera?
+
+A linear probe (softmax regression) on the frozen encoder's features of the annotated object
+boxes of a training split, tested on other folders' splits: the clean test scenes and the same
+scenes through `tdu data perturb --kind camera` (core_model/data/camera.py).
 
     tdu data perturb /tmp/ev/tab --kind camera --out /tmp/ev/tab-camera
     python scripts/probe_region_encoder.py --checkpoint core_model/demo_model \

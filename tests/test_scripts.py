@@ -84,6 +84,20 @@ def test_make_synth_figures_draws_posterised_scenes_of_both_domains(tmp_path):
     assert not np.array_equal(images[0][:300], images[1][:300])
 
 
+def test_probe_region_encoder_reads_kind_and_colour_off_the_features(data, tmp_path):
+    camera = tmp_path / "camera"
+    run(sys.executable, "-m", "core_model.cli", "data", "perturb", data, "--kind", "camera",
+        "--out", camera, cwd=tmp_path)
+    out = script("probe_region_encoder.py", "--train", data, "--test", data, camera,
+                 cwd=tmp_path)
+    rows = re.findall(r"^\| (\S+).*? \| (\d+) \| ([\d.]+) \| ([\d.]+) \|$", out, re.M)
+    assert [r[0] for r in rows] == [str(data), str(data), str(camera)], out
+    fitted, clean, through = ([float(v) for v in r[2:]] for r in rows)
+    assert fitted[0] > 90 and fitted[1] > 90, out      # a probe fits its own training boxes
+    assert rows[1][1] == rows[2][1] and int(rows[1][1]) > 0   # the same objects, redrawn
+    assert all(0 <= v <= 100 for v in clean + through), out
+
+
 @pytest.mark.slow
 def test_probe_place_words_finds_the_demo_model_reads_the_box_words(data, tmp_path):
     out = script("probe_place_words.py", "--checkpoint", BUNDLED_DEMO, "--data", data,
