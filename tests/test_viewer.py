@@ -407,3 +407,22 @@ def test_a_new_tabs_figures_follow_its_first_rows(server, scorer, monkeypatch):
     assert not drawn
     page.close()
     early.close()
+
+
+def test_while_typing_the_figures_wait_for_a_pause_and_show_the_last_instruction(
+        server, scorer, monkeypatch):
+    import time
+
+    from viewer import app
+    monkeypatch.setattr(app, "TYPED_FIGURES_AFTER_S", 0.4)
+    page = make_page(server, scorer)
+    page._figures_due()
+    drawn = []
+    monkeypatch.setattr(page.attention, "show", lambda result, *a: drawn.append(result))
+    for text in ("grab the red can", "pick up the box"):
+        page._queue_instruction(text)       # what the debounce calls, no scoring queue here
+        assert page.session.instruction == text and not drawn    # rows now, figures later
+        time.sleep(0.1)
+    time.sleep(0.8)
+    assert [r.instruction for r in drawn] == ["pick up the box"]   # once, for the last one
+    page.close()

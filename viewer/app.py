@@ -37,10 +37,12 @@ from .whatif import WhatIf, drop_box, hide_word, other_instruction
 from .whatif_panel import WhatIfPanel
 
 DEBOUNCE_S = 0.08              # viser sends every keystroke; score once typing pauses
-# A new tab's attention figures wait this long after its first rows: viser sends plotly.js
-# (3.5 MB) with the first figure, and a browser that parses it before painting showed the
-# rows 1.5-2 s later (bench/bench_viewer_load.py, docs/benchmarks.md).
+# The attention figures trail the rows they belong to: viser sends plotly.js (3.5 MB) with a
+# tab's first figure, and a browser that parses it, or redraws a heatmap, before painting
+# showed the rows late (bench/bench_first_load.py, docs/benchmarks.md). While the user types,
+# each ranking goes out at once and the figures only once typing has paused this long.
 FIRST_FIGURES_AFTER_S = 1.5
+TYPED_FIGURES_AFTER_S = 0.3
 MAX_UPLOAD_BYTES = 20_000_000
 MAX_UPLOAD_PIXELS = 25_000_000
 
@@ -141,11 +143,8 @@ class InteractivePage:
                                     lambda: self.session.selected,
                                     lambda: self.session.loaded.display, download)
         self.edit_panel.reset(CandidateEdits.of(start.scene), start.examples)
-        self.figures_shown = False
-        self.set_instruction(self.instruction.text.value, attention=False)
-        self.first_figures = threading.Timer(FIRST_FIGURES_AFTER_S, self._first_figures)
-        self.first_figures.daemon = True
-        self.first_figures.start()
+        self.figures_shown, self.figure_timer = False, None
+        self.set_instruction(self.instruction.text.value, figures_after=FIRST_FIGURES_AFTER_S)
         if camera is not None:
             self._fit_camera()
             camera.on_update(self._camera_moved)
@@ -158,15 +157,17 @@ class InteractivePage:
     def _queue_instruction(self, text: str) -> None:
         version = self.typed
         if self.scoring is None:
-            self.set_instruction(text, version)
+            self.set_instruction(text, version, figures_after=TYPED_FIGURES_AFTER_S)
         else:
-            self.scoring.submit(id(self), lambda: self.set_instruction(text, version))
+            self.scoring.submit(id(self), lambda: self.set_instruction(
+                text, version, figures_after=TYPED_FIGURES_AFTER_S))
 
     def set_instruction(self, text: str, version: int | None = None,
-                        attention: bool = True) -> None:
-        """Score `text` and redraw (the attention panel too, with `attention`); a result whose
-        instruction was retyped meanwhile (`version` older than `typed`) is dropped, so the page
-        never shows a stale ranking."""
+                        figures_after: float | None = None) -> None:
+        """Score `text` and redraw; a result whose instruction was retyped meanwhile (`version`
+        older than `typed`) is dropped, so the page never shows a stale ranking.
+        `figures_after`: the attention figures that many seconds later, unless a newer redraw
+        draws them first (None: at once)."""
         with self.lock:
             t0 = time.perf_counter()
             try:
@@ -180,9 +181,19 @@ class InteractivePage:
                 self.attention.set_words(None)
                 self.whatif.set_words(None)
                 self.instruction.show(None, error=str(exc))
-            self.redraw(attention=attention, started=t0)
+            self.redraw(attention=figures_after is None, started=t0)
+            if figures_after is not None:
+                self._figures_after(figures_after)
 
-    def _first_figures(self) -> None:
+    def _figures_after(self, delay: float) -> None:
+        self.figures_shown = False
+        if self.figure_timer is not None:
+            self.figure_timer.cancel()
+        self.figure_timer = threading.Timer(delay, self._figures_due)
+        self.figure_timer.daemon = True
+        self.figure_timer.start()
+
+    def _figures_due(self) -> None:
         with self.lock:
             if not self.figures_shown:
                 self._show_attention()
@@ -278,7 +289,8 @@ class InteractivePage:
     def close(self) -> None:
         """The tab went away: drop a pending rescore."""
         self.debounce.cancel()
-        self.first_figures.cancel()
+        if self.figure_timer is not None:
+            self.figure_timer.cancel()
         if self.scoring is not None:
             self.scoring.cancel(id(self))
 
