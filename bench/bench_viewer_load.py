@@ -4,7 +4,8 @@ it, and the server's memory over time.
 Starts the real command (bundled scene, shipped demo model) and headless Chromium with one
 browser context per tab. Each tab types an instruction key by key (60 ms a key), then waits
 until its page says that instruction was scored and ranked; the time from the last key to then
-is one sample (the debounce included). Then it pauses 0.5-2 s and types the next. The
+is one sample (the debounce included). Then it pauses 0.5-2 s and types the next (with
+`--picture`, the last key after a 2 s pause, and the time to a changed picture as well). The
 server's RSS is read from /proc every 5 s. Each tab's page load is timed too, from opening the
 URL (the server has said it serves) to the first row of the candidate table.
 
@@ -60,8 +61,21 @@ def start_viewer(port: int) -> tuple[subprocess.Popen, str]:
     raise RuntimeError("tdu-viewer did not start")
 
 
+async def picture_changed(page, before: bytes, since: float, timeout: float = 10) -> float:
+    """Seconds from `since` until the scene canvas looks different from `before`, polling
+    screenshots: an upper bound, late by at most one screenshot."""
+    canvas = page.locator("canvas").first
+    while time.monotonic() - since < timeout:
+        if await canvas.screenshot() != before:
+            return time.monotonic() - since
+    return float("inf")
+
+
 async def tab(browser, url: str, seed: int, until: float, latencies: list[float],
-              viewport: tuple[int, int], loads: list[float]) -> None:
+              viewport: tuple[int, int], loads: list[float],
+              pictures: list[float] | None = None) -> None:
+    """`pictures`: also time the picture. Then the last key is typed after a pause, once the
+    rest of the instruction is scored and drawn, so the picture before it can be kept."""
     context = await browser.new_context(viewport={"width": viewport[0], "height": viewport[1]})
     page = await context.new_page()
     opened = time.monotonic()
@@ -76,7 +90,13 @@ async def tab(browser, url: str, seed: int, until: float, latencies: list[float]
         if time.monotonic() > until:
             break
         await box.fill("")
-        await box.press_sequentially(text, delay=60)
+        if pictures is None:
+            await box.press_sequentially(text, delay=60)
+        else:
+            await box.press_sequentially(text[:-1], delay=60)
+            await asyncio.sleep(2.0)
+            before = await page.locator("canvas").first.screenshot()
+            await box.press_sequentially(text[-1])
         typed = time.monotonic()
         while time.monotonic() - typed < 60:
             if await scored.count() and (await scored.first.inner_text()) == text:
@@ -85,13 +105,17 @@ async def tab(browser, url: str, seed: int, until: float, latencies: list[float]
             await asyncio.sleep(0.02)
         else:
             latencies.append(float("inf"))       # never shown: counted, not dropped
+        if pictures is not None:
+            pictures.append(await picture_changed(page, before, typed))
         await asyncio.sleep(rng.uniform(0.5, 2.0))
     await context.close()
 
 
-async def run(url: str, tabs: int, seconds: float, pid: int, viewport: tuple[int, int]) -> dict:
+async def run(url: str, tabs: int, seconds: float, pid: int, viewport: tuple[int, int],
+              picture: bool = False) -> dict:
     from playwright.async_api import async_playwright
     latencies: list[list[float]] = [[] for _ in range(tabs)]
+    pictures: list[list[float]] = [[] for _ in range(tabs)]
     loads: list[float] = []
     rss: list[tuple[float, float]] = []
     start = time.monotonic()
@@ -105,9 +129,12 @@ async def run(url: str, tabs: int, seconds: float, pid: int, viewport: tuple[int
     async with async_playwright() as p:
         browser = await p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         await asyncio.gather(sample_memory(), *(tab(browser, url, k, until, latencies[k],
-                                                    viewport, loads) for k in range(tabs)))
+                                                    viewport, loads,
+                                                    pictures[k] if picture else None)
+                                                for k in range(tabs)))
         await browser.close()
-    return {"latencies_s": latencies, "rss_mb": rss, "first_row_s": loads}
+    return {"latencies_s": latencies, "rss_mb": rss, "first_row_s": loads,
+            "picture_s": pictures if picture else None}
 
 
 def main() -> None:
@@ -116,11 +143,15 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=600)
     ap.add_argument("--out", type=Path, default=Path("out/viewer-load.json"))
     ap.add_argument("--viewport", default="1280x800", help="each tab's window, WxH")
+    ap.add_argument("--picture", action="store_true",
+                    help="also time instruction -> changed picture (the last key after a "
+                         "pause, the picture polled by screenshots)")
     args = ap.parse_args()
     proc, url = start_viewer(free_port())
     try:
         viewport = tuple(int(v) for v in args.viewport.split("x"))
-        result = asyncio.run(run(url, args.tabs, args.seconds, proc.pid, viewport))
+        result = asyncio.run(run(url, args.tabs, args.seconds, proc.pid, viewport,
+                                 args.picture))
     finally:
         proc.terminate()
         proc.wait(timeout=60)
@@ -138,6 +169,11 @@ def main() -> None:
         "rss_after_1_min_mb": first_minute, "rss_at_end_mb": result["rss_mb"][-1][1],
         "first_row_s": result["first_row_s"],
     }
+    if args.picture:
+        shown = np.concatenate([np.asarray(t) for t in result["picture_s"]])
+        summary.update(picture_p50_s=float(np.percentile(shown, 50)),
+                       picture_p95_s=float(np.percentile(shown, 95)),
+                       picture_never_changed=int(np.isinf(shown).sum()))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({**summary, **result}, indent=1))
     print(json.dumps(summary, indent=1))

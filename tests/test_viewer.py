@@ -426,3 +426,21 @@ def test_while_typing_the_figures_wait_for_a_pause_and_show_the_last_instruction
     time.sleep(0.8)
     assert [r.instruction for r in drawn] == ["pick up the box"]   # once, for the last one
     page.close()
+
+
+def test_the_ranking_is_sent_before_the_picture_and_the_figures(server, scorer):
+    """The browser takes longest over the picture's texture and the figures: the rows and the
+    status go out first, in a message flush of their own."""
+    events = []
+    page = InteractivePage(server.gui, server.scene, scorer,
+                           StartScene(small_scene(), "test scene", ["grab the red can"]),
+                           flush=lambda: events.append("flush"))
+    for name, part in (("table", page.table), ("picture", page.image),
+                       ("figures", page.attention)):
+        original = part.show
+        part.show = lambda *a, _name=name, _show=original, **k: (events.append(_name),
+                                                                 _show(*a, **k))
+    events.clear()
+    page.set_instruction("pick up the box")
+    assert events == ["table", "flush", "picture", "flush", "figures"]
+    page.close()

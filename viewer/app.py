@@ -308,16 +308,18 @@ class InteractivePage:
                 self._fit_camera()
 
     def redraw(self, attention: bool = True, started: float | None = None) -> None:
-        """Boxes, ranking and status first, sent at once, then the attention panel: its
-        figures are the largest messages and the slowest for the browser to draw, and the
-        ranking is what the user waits for. `started`: when the scoring began (the status
-        says how long the ranking took)."""
+        """Ranking and status first, sent at once, then the picture, then the attention panel:
+        the browser takes about 0.2 s to decode the picture's JPEG and upload it as a texture
+        (software WebGL here), and more for the figures, and the ranking is what the user waits
+        for (docs/benchmarks.md). `started`: when the scoring began (the status says how long
+        the ranking took)."""
         s = self.session
-        self.image.show(s.canvas())
         self.table.show(s.result, len(s.loaded.scene), s.selected, groups=s.groups())
         if started is not None:
             self.last_ms = 1000 * (time.perf_counter() - started)
         self._show_status()
+        self.flush()
+        self.image.show(s.canvas())
         if attention:
             self.flush()
             self._show_attention()
