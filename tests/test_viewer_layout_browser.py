@@ -69,13 +69,16 @@ def test_the_picture_fills_the_canvas_and_is_wholly_visible(browser, app, width,
 
 def test_collapsing_the_panel_column_gives_the_picture_the_window(browser, app):  # noqa: F811
     page, tab = open_at(browser, app, 1280, 720)
+    page.locator(".js-plotly-plot").first.wait_for(timeout=30_000)   # the page has settled
     assert wait_for(lambda: fitted(page, tab), timeout=30)
     _, (_, _, before, _) = picture_on_screen(page, tab)
     page.get_by_role("button", name="Collapse panel area").click()
     assert wait_for(lambda: page.locator("canvas").first.bounding_box()["width"] >= 1200)
-    assert wait_for(lambda: fitted(page, tab), timeout=30)
+    # the canvas reports its size while the dock animates: wait for the fit to the last one
+    assert wait_for(lambda: fitted(page, tab) and picture_on_screen(page, tab)[1][2]
+                    >= 1.2 * before, timeout=30)
     canvas, (x, y, w, h) = picture_on_screen(page, tab)
-    assert w >= 1.2 * before and canvas["x"] <= x and x + w <= canvas["x"] + canvas["width"]
+    assert canvas["x"] <= x and x + w <= canvas["x"] + canvas["width"]
     assert canvas["y"] <= y and y + h <= canvas["y"] + canvas["height"]
     page.context.close()
 
