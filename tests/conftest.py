@@ -1,8 +1,12 @@
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
 
 from core_model import InstructionTokenizer, Scene, TargetDependentUniter, make_config
+from core_model.data.synth.dataset import generate
 
 
 @pytest.fixture(scope="session")
@@ -27,3 +31,15 @@ def random_scene(num_regions: int, feature_dim: int, seed: int = 0, with_image: 
     image = rng.integers(0, 255, (height, width, 3), dtype=np.uint8) if with_image else None
     return Scene(boxes=boxes, image=image, width=width, height=height,
                  features=rng.normal(size=(num_regions, feature_dim)).astype(np.float32))
+
+
+@pytest.fixture(scope="session")
+def generated(tmp_path_factory) -> Path:
+    """Six generated tabletop images, all in the test split: what the robustness sets perturb."""
+    path = tmp_path_factory.mktemp("tab")
+    generate("tabletop", path, 6, seed=5, progress=False, fractions=(0, 0, 1))
+    return path
+
+
+def split_lines(path: Path) -> list[dict]:
+    return [json.loads(x) for x in (path / "en.test.jsonl").read_text().splitlines()]

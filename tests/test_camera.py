@@ -9,21 +9,11 @@ import pytest
 from core_model.data.camera import CameraSettings, camera_variant
 from core_model.data.perturb import perturb_split
 from core_model.data.scene import load_image
-from core_model.data.synth.dataset import generate
+
+from .conftest import split_lines
 
 OFF = CameraSettings(exposure=(1, 1), gamma=(1, 1), white_balance=0, light_falloff=0,
                      viewpoint=0, blur=(0, 0), noise=(0, 0), jpeg_quality=(100, 100))
-
-
-@pytest.fixture(scope="module")
-def generated(tmp_path_factory):
-    path = tmp_path_factory.mktemp("tab")
-    generate("tabletop", path, 3, seed=5, progress=False, fractions=(0, 0, 1))
-    return path
-
-
-def lines(path):
-    return [json.loads(x) for x in (path / "en.test.jsonl").read_text().splitlines()]
 
 
 def squares(width=200, height=160):
@@ -83,7 +73,7 @@ def test_the_camera_set_redraws_every_image_and_moves_its_boxes(generated, tmp_p
     counts = perturb_split(generated, out, "camera")
     assert counts["instructions_out"] == counts["instructions_in"] > 0
     assert not (out / "image_file").is_symlink()
-    for a, b in zip(lines(generated), lines(out), strict=True):
+    for a, b in zip(split_lines(generated), split_lines(out), strict=True):
         assert [o["instructions"] for o in a["objects"]] == [o["instructions"] for o in b["objects"]]
         assert all(i["perturbed"] == "camera" for o in b["objects"] for i in o["instruction_info"])
         old = load_image(generated / "image_file" / a["image_file"])

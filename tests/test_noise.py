@@ -1,6 +1,5 @@
 """Instruction noise and the robustness sets: edit counts, held-out synonyms, absent objects."""
 
-import json
 import re
 
 import numpy as np
@@ -18,7 +17,8 @@ from core_model.data.noise import (
 )
 from core_model.data.perturb import perturb_split
 from core_model.data.synth import catalog, grammar
-from core_model.data.synth.dataset import generate
+
+from .conftest import split_lines
 
 
 def distance(a: str, b: str) -> int:
@@ -143,36 +143,25 @@ def test_absent_instruction_names_a_kind_or_colour_the_scene_lacks():
                               colours, np.random.default_rng(0)) is None
 
 
-@pytest.fixture(scope="module")
-def generated(tmp_path_factory):
-    path = tmp_path_factory.mktemp("tab")
-    generate("tabletop", path, 6, seed=5, progress=False, fractions=(0, 0, 1))
-    return path
-
-
-def lines(path):
-    return [json.loads(x) for x in (path / "en.test.jsonl").read_text().splitlines()]
-
-
 def test_perturbed_sets(generated, tmp_path):
-    source = lines(generated)
+    source = split_lines(generated)
     typo = perturb_split(generated, tmp_path / "typo", "typo")
     assert typo["instructions_out"] == typo["instructions_in"]
     relation = perturb_split(generated, tmp_path / "rel", "relation")
     assert 0 < relation["instructions_out"] < relation["instructions_in"]
     absent = perturb_split(generated, tmp_path / "absent", "absent")
     assert absent["instructions_out"] > 0.5 * absent["instructions_in"]
-    for a, b in zip(source, lines(tmp_path / "typo"), strict=True):
+    for a, b in zip(source, split_lines(tmp_path / "typo"), strict=True):
         for oa, ob in zip(a["objects"], b["objects"], strict=True):
             assert all(x != y for x, y in zip(oa["instructions"], ob["instructions"],
                                               strict=True))
-    for record in lines(tmp_path / "rel"):
+    for record in split_lines(tmp_path / "rel"):
         for obj in record["objects"]:
             if obj["instructions"]:
                 twins = [o for o in record["objects"] if o is not obj and o["kind"] ==
                          obj["kind"] and o["attributes"]["colour"] == obj["attributes"]["colour"]]
                 assert twins and all(i["needs_context"] for i in obj["instruction_info"])
-    for record in lines(tmp_path / "absent"):
+    for record in split_lines(tmp_path / "absent"):
         kinds = {o["kind"] for o in record["objects"]}
         for obj in record["objects"]:
             assert all(i["absent"] for i in obj["instruction_info"])

@@ -178,7 +178,7 @@ class GeometryBias(nn.Module):
 
 class GeometryGates(GeometryBias):
     """More geometry patterns per head, mixed by the query token's own state, added to
-    GeometryBias's. Its bias is the same whatever the instruction says, so a head that looks
+    GeometryBias's. That one is the same whatever the instruction says, so a head that looks
     to the right of its query does so for "left of" and "right of" alike, and the model could
     not tell the two apart (the mirrored-relation probe in scripts/probe_direction_words.py).
     Here the target token, once it has read the words, chooses the pattern: "left of the cup"
