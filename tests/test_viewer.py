@@ -409,6 +409,29 @@ def test_a_new_tabs_figures_follow_its_first_rows(server, scorer, monkeypatch):
     early.close()
 
 
+def test_a_new_tab_on_the_start_scene_waits_for_no_model(server, scorer, monkeypatch):
+    """The app prepares the start scene and scores its first example once: a tab's first rows
+    then cost no forward pass, and they are the rows a fresh scoring gives."""
+    start = StartScene(small_scene(), "test scene", ["grab the red can", "pick up the box"])
+    app = ViewerApp(scorer, start, port=free_port())
+    try:
+        fresh = make_page(server, scorer, scene=start.scene)
+        calls = []
+        for name in ("prepare", "score"):
+            method = getattr(Scorer, name)
+            monkeypatch.setattr(Scorer, name, lambda self, *a, _m=method, _n=name, **k:
+                                calls.append(_n) or _m(self, *a, **k))
+        page = InteractivePage(server.gui, server.scene, scorer, app.start_scene)
+        assert calls == [] and table_probs(page) == table_probs(fresh)
+        page.instruction.text.value = "pick up the box"
+        page.set_instruction("pick up the box")
+        assert calls == ["score"] and page.session.result.instruction == "pick up the box"
+        page.close()
+        fresh.close()
+    finally:
+        app.stop()
+
+
 def test_while_typing_the_figures_wait_for_a_pause_and_show_the_last_instruction(
         server, scorer, monkeypatch):
     import time

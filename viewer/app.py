@@ -9,17 +9,17 @@ PageApp is the server either mode runs on (dataset mode's page is in dataset_mod
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Protocol
 
 import viser
 import viser._messages
 
-from core_model import Scene, Scorer
+from core_model import PreparedScene, Scene, Scorer, ScoreResult
 from core_model.data.boxes import BoxError
 from core_model.data.scene import SceneError, decode_image
 from core_model.model.tokenizer import TokenizerError
@@ -51,11 +51,14 @@ class PortTaken(RuntimeError):
     pass
 
 
-@dataclass
+@dataclasses.dataclass
 class StartScene:
     scene: Scene
     name: str
     examples: list[str]
+    # made once for every tab (ViewerApp), so a new tab's first rows wait for no model
+    prepared: PreparedScene | None = None
+    first: ScoreResult | None = None      # the first example, scored
 
 
 class Debouncer:
@@ -106,7 +109,7 @@ class InteractivePage:
         self.typed = 0                  # instructions typed so far: a newer one makes older stale
         self.session = ExplainSession(scorer)
         self.notify = notify
-        self.session.load(start.scene, start.name, start.examples)
+        self.session.load(start.scene, start.name, start.examples, prepared=start.prepared)
         self.last_ms: float | None = None
 
         self.image, self.attention = page_frame(gui, scene_api, scorer.config,
@@ -144,7 +147,8 @@ class InteractivePage:
                                     lambda: self.session.loaded.display, download)
         self.edit_panel.reset(CandidateEdits.of(start.scene), start.examples)
         self.figures_shown, self.figure_timer = False, None
-        self.set_instruction(self.instruction.text.value, figures_after=FIRST_FIGURES_AFTER_S)
+        self.set_instruction(self.instruction.text.value, figures_after=FIRST_FIGURES_AFTER_S,
+                             known=start.first)
         if camera is not None:
             self._fit_camera()
             camera.on_update(self._camera_moved)
@@ -163,15 +167,18 @@ class InteractivePage:
                 text, version, figures_after=TYPED_FIGURES_AFTER_S))
 
     def set_instruction(self, text: str, version: int | None = None,
-                        figures_after: float | None = None) -> None:
+                        figures_after: float | None = None,
+                        known: ScoreResult | None = None) -> None:
         """Score `text` and redraw; a result whose instruction was retyped meanwhile (`version`
         older than `typed`) is dropped, so the page never shows a stale ranking.
         `figures_after`: the attention figures that many seconds later, unless a newer redraw
-        draws them first (None: at once)."""
+        draws them first (None: at once). `known`: this scene's result for `text`, scored
+        before (the status then gives no scoring time)."""
         with self.lock:
-            t0 = time.perf_counter()
+            reused = known is not None and known.instruction == text
+            t0 = None if reused else time.perf_counter()
             try:
-                result = self.session.rescore(text)
+                result = self.session.rescore(text, known if reused else None)
                 if version is not None and version != self.typed:
                     return
                 self.attention.set_words(result.encoding)
@@ -421,8 +428,10 @@ class ViewerApp(PageApp):
 
     def __init__(self, scorer: Scorer, start: StartScene, host: str = "127.0.0.1",
                  port: int = 8080, require_token: bool = True, workers: int | None = None):
-        self.scorer, self.start_scene = scorer, start
-        scorer.prepare(start.scene)   # a scene this model cannot read fails now, not per tab
+        self.scorer = scorer
+        prepared = scorer.prepare(start.scene)   # a scene this model cannot read fails now
+        first = scorer.score(prepared, start.examples[0]) if start.examples else None
+        self.start_scene = dataclasses.replace(start, prepared=prepared, first=first)
         # one worker per idle core, each forward on one torch thread (viewer/cli.py)
         self.scoring = ScoringQueue(workers or idle_cores())
         try:

@@ -119,8 +119,9 @@ class ExplainSession(Session):
         super().__init__(scorer)
         self.explainer = Explainer(scorer)
 
-    def load(self, scene: Scene, name: str, examples: list[str] | None = None) -> LoadedScene:
-        loaded = super().load(scene, name, examples)
+    def load(self, scene: Scene, name: str, examples: list[str] | None = None,
+             prepared: PreparedScene | None = None) -> LoadedScene:
+        loaded = super().load(scene, name, examples, prepared)
         self.explainer.clear()
         return loaded
 

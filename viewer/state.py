@@ -6,6 +6,7 @@ which attention numbers are shown) is tested without a browser.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from dataclasses import dataclass, field
 
@@ -115,13 +116,15 @@ class Session:
         self.options = ViewOptions()
         self.picked: int | None = None    # the user's choice; None follows the best candidate
 
-    def load(self, scene: Scene, name: str, examples: list[str] | None = None) -> LoadedScene:
+    def load(self, scene: Scene, name: str, examples: list[str] | None = None,
+             prepared: PreparedScene | None = None) -> LoadedScene:
         """Prepare a scene (raises SceneError when the model cannot read it); the old one stays
-        until this succeeds."""
+        until this succeeds. `prepared`: this scene, prepared before."""
         if scene.image is None:
             raise ValueError("the viewer shows a scene's image: this scene has none")
-        with self.scoring_lock:
-            prepared = self.scorer.prepare(scene)
+        if prepared is None or prepared.scene is not scene:
+            with self.scoring_lock:
+                prepared = self.scorer.prepare(scene)
         display = Display.fit(scene.width, scene.height)
         self.loaded = LoadedScene(scene=scene, name=name, prepared=prepared, display=display,
                                   picture=scaled_image(scene.image, display),
@@ -130,13 +133,17 @@ class Session:
         self.result, self.picked, self.options.word = None, None, None
         return self.loaded
 
-    def rescore(self, instruction: str) -> ScoreResult:
+    def rescore(self, instruction: str, known: ScoreResult | None = None) -> ScoreResult:
         """Rescore for a new instruction (EmptyInstructionError etc. propagate, clearing the
-        scores so stale probabilities are never shown for a different text)."""
+        scores so stale probabilities are never shown for a different text). `known`: the
+        loaded scene's result for it, scored before; this tab's maps stay its own."""
         self.instruction = instruction
         self.result = None
-        with self.scoring_lock:
-            result = self.scorer.score(self.loaded.prepared, instruction)  # maps: on request
+        if known is not None:
+            result = dataclasses.replace(known, maps=dict(known.maps))
+        else:
+            with self.scoring_lock:
+                result = self.scorer.score(self.loaded.prepared, instruction)  # maps on request
         self.result = result
         if self.options.word is not None and self.options.word >= result.layout.text_len:
             self.options.word = None
