@@ -178,7 +178,7 @@ def test_tiny_model_overfits_a_handful_of_samples():
 @pytest.mark.parametrize("overrides", [{"share_target_embedder": False}, {"head_source": "target"},
                                        {"image_combine_projection": False},
                                        {"location_bands": 4}, {"geometry_bias": True},
-                                       {"geometry_gates": 3}])
+                                       {"geometry_gates": 3}, {"geometry_values": 4}])
 def test_model_variants_run_and_count_their_parameters(overrides):
     base = TargetDependentUniter(make_config("tiny"))
     model = TargetDependentUniter(make_config("tiny", **overrides)).eval()
@@ -305,6 +305,35 @@ def test_geometry_gates_start_at_zero_then_follow_the_querys_words(tokenizer):
     assert (left - right).abs().max() > 1e-5   # exactly 0 if the mix ignored the words
 
 
+def test_geometry_values_start_at_zero_then_carry_where_the_regions_lie(tokenizer):
+    """Fresh values add nothing (a grown model computes its source's function). Once trained,
+    the target's output depends on where the other regions lie even when the attention
+    weights cannot see it: with no location input and no geometry bias, mirroring every box
+    left to right leaves a plain model's p unchanged and changes this one's."""
+    torch.manual_seed(0)
+    config = make_config("tiny", geometry_values=4, head_source="target")
+    model = TargetDependentUniter(config).eval()
+    plain = TargetDependentUniter(make_config("tiny", head_source="target")).eval()
+    plain.load_state_dict({k: v for k, v in model.state_dict().items()
+                           if not k.startswith("geometry_values")})
+    batch = make_batch(model)
+    torch.testing.assert_close(model(batch).logits, plain(batch).logits)
+    import dataclasses
+    leave_the_zero_start(model)
+    for m in (model, plain):
+        torch.nn.init.zeros_(m.image_embedder.location.weight)   # no absolute position
+    scene = random_scene(5, config.feature_dim)
+    width = scene.width
+    mirrored = dataclasses.replace(scene, boxes=scene.boxes[:, [2, 1, 0, 3]] * [-1, 1, -1, 1]
+                                   + [width, 0, width, 0])
+
+    def probs(m, s):
+        return Scorer(m, tokenizer).score(s, "the cup left of the bowl").probs
+
+    np.testing.assert_allclose(probs(plain, scene), probs(plain, mirrored), atol=1e-6)
+    assert np.abs(probs(model, scene) - probs(model, mirrored)).max() > 1e-4
+
+
 def test_text_side_starts_from_minilm(tokenizer):
     """The demo's text embedder reproduces MiniLM's embeddings through its 64-d bottleneck, its
     layers are MiniLM's first two, and colour words start close to each other."""
@@ -341,11 +370,15 @@ def leave_the_zero_start(model: TargetDependentUniter) -> None:
     if model.geometry_gates is not None:
         for mix in model.geometry_gates.mix:
             torch.nn.init.normal_(mix.weight, std=0.5)
+    if model.geometry_values is not None:
+        for out in model.geometry_values.out:
+            torch.nn.init.normal_(out.weight, std=0.5)
 
 
 @pytest.mark.parametrize("overrides", [dict(head_source="cls"), dict(head_source="target"),
                                        dict(head_source="target", geometry_bias=True),
-                                       dict(head_source="target", geometry_gates=2)])
+                                       dict(head_source="target", geometry_gates=2),
+                                       dict(head_source="target", geometry_values=4)])
 def test_the_last_layer_for_the_heads_token_alone_is_exact(overrides):
     """forward() runs only the head's token through the last layer; the logits must equal those
     of the whole last layer (what output_hidden computes), padding included."""
@@ -364,6 +397,8 @@ def test_the_last_layer_for_the_heads_token_alone_is_exact(overrides):
                                        dict(num_layers=2, geometry_bias=True,
                                             head_source="target"),
                                        dict(num_layers=2, geometry_bias=True, geometry_gates=2,
+                                            head_source="target"),
+                                       dict(num_layers=2, geometry_bias=True, geometry_values=4,
                                             head_source="target")])
 def test_a_scenes_shared_first_layer_projections_are_exact(overrides, tokenizer):
     """Scene batches project the tokens every candidate shares once; the probabilities and the
@@ -390,6 +425,8 @@ def test_a_scenes_shared_first_layer_projections_are_exact(overrides, tokenizer)
                                        dict(num_layers=3, geometry_bias=True,
                                             head_source="target"),
                                        dict(num_layers=3, geometry_gates=2,
+                                            head_source="target"),
+                                       dict(num_layers=3, geometry_values=4,
                                             head_source="target")])
 def test_maps_of_some_candidates_come_from_the_scoring_pass_exactly(overrides, tokenizer):
     torch.manual_seed(0)

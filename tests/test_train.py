@@ -284,6 +284,10 @@ def test_init_from_a_checkpoint_copies_its_weights(toy, tmp_path):
                           recipe(init=str(tmp_path / "first" / "latest")), InstructionTokenizer())
     assert torch.equal(gated.pooler.weight, source.pooler.weight)
     assert not any(mix.weight.any() for mix in gated.geometry_gates.mix)
+    valued = initial_model(micro_config(geometry_values=4),
+                           recipe(init=str(tmp_path / "first" / "latest")), InstructionTokenizer())
+    assert torch.equal(valued.pooler.weight, source.pooler.weight)
+    assert not any(out.weight.any() for out in valued.geometry_values.out)
     with pytest.raises(CheckpointError, match="geometry_bias is True there, False here"):
         grown_run = tmp_path / "grown"
         train(toy, grown_run, micro_config(geometry_bias=True),
@@ -296,10 +300,11 @@ def test_the_geometry_bias_can_learn_faster_than_the_rest():
     """Its own learning-rate multiplier, for a bias grown at zero on a trained model."""
     from core_model.model.architectures import build_model
     from core_model.training.optimizer import make_optimizer
-    model = build_model(micro_config(geometry_bias=True, geometry_gates=2))
+    model = build_model(micro_config(geometry_bias=True, geometry_gates=2, geometry_values=4))
     groups = make_optimizer(model, recipe(geometry_lr_scale=10.0)).param_groups
     geometry = {id(p) for p in [*model.geometry_bias.parameters(),
-                                *model.geometry_gates.parameters()]}
+                                *model.geometry_gates.parameters(),
+                                *model.geometry_values.parameters()]}
     for g in groups:
         inside = {id(p) in geometry for p in g["params"]}
         assert len(inside) == 1 and g["lr_scale"] == (10.0 if inside.pop() else 1.0)

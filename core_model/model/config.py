@@ -43,6 +43,8 @@ class ModelConfig:
     #                                       relative boxes, per layer and head (model.py)
     geometry_gates: int = 0               # > 0: that many more geometry patterns per head,
     #                                       mixed by the query token's state (model.py)
+    geometry_values: int = 0              # > 0: attention also carries back where each region
+    #                                       it reads lies relative to the query (model.py)
     # which network: Target-dependent UNITER or one of Table II's comparisons
     architecture: str = "td-uniter"       # "td-uniter", "late-fusion" or "mtcm"
     # head
@@ -78,6 +80,11 @@ class ModelConfig:
             raise ValueError(f"geometry_gates must be 0 to 16, not {self.geometry_gates}")
         if self.geometry_gates and self.architecture != "td-uniter":
             raise ValueError(f"geometry_gates needs the td-uniter sequence layout, not "
+                             f"{self.architecture!r}")
+        if not 0 <= self.geometry_values <= 64:
+            raise ValueError(f"geometry_values must be 0 to 64, not {self.geometry_values}")
+        if self.geometry_values and self.architecture != "td-uniter":
+            raise ValueError(f"geometry_values needs the td-uniter sequence layout, not "
                              f"{self.architecture!r}")
         if self.max_text_len < 3:
             raise ValueError("max_text_len must leave room for [CLS], one piece and [SEP]")

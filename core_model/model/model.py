@@ -209,6 +209,41 @@ class GeometryGates(GeometryBias):
         return torch.einsum("bihk,bhkij->bhij", weights.to(patterns.dtype), patterns)
 
 
+class GeometryValues(nn.Module):
+    """Attention that carries back, beside each region's value, where that region lies relative
+    to the query: an embedding of their relative boxes, averaged with the head's weights, then
+    projected per layer (relative-position values, as in Shaw et al. 2018). A bias can only
+    choose where a head looks; its output still holds what the regions are, not where they
+    are. With this, a target that looks at its look-alikes reads whether they lie on its left
+    ("the leftmost cup"), and one that looks at the cup a relation names reads which side it is
+    on ("left of the cup"). The projections start at zero, so a model grown from one without
+    them starts out computing the same function."""
+
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        dims, heads = config.geometry_values, config.num_heads
+        self.embed = nn.Sequential(nn.Linear(9, dims), nn.GELU())
+        self.out = nn.ModuleList(nn.Linear(heads * dims, config.hidden_size)
+                                 for _ in range(config.num_layers))
+
+    def reset(self) -> None:
+        """An embedding of order one (PyTorch's default init, as GeometryGates.reset says why),
+        zero projections."""
+        self.embed[0].reset_parameters()
+        for out in self.out:
+            nn.init.zeros_(out.weight)
+            nn.init.zeros_(out.bias)
+
+    def forward(self, region_loc: torch.Tensor) -> torch.Tensor:
+        """[B, M, 7] boxes of the target and context tokens -> [B, M, M, dims]: key j relative
+        to query i."""
+        return self.embed(relative_geometry(region_loc.float()).to(self.embed[0].weight.dtype))
+
+    def of_scene(self, region_loc: torch.Tensor, order: torch.Tensor) -> torch.Tensor:
+        """The same for a scene's candidates ([R, 7] regions, [B, M] slots), each pair once."""
+        return self(region_loc[None])[0][order[:, :, None], order[:, None, :]]
+
+
 class ImageEmbedder(nn.Module):
     """Region feature and location (7-d, with `location_bands` its centre's sines too), each
     projected and normalised, combined, projected, then the token type (context or target) added
@@ -248,11 +283,14 @@ class SelfAttention(nn.Module):
 
     def forward(self, x: torch.Tensor, key_mask: torch.Tensor, bias: torch.Tensor | None = None,
                 query: int | None = None, shared_except: int | None = None,
-                maps_of: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+                maps_of: torch.Tensor | None = None,
+                geometry: tuple[torch.Tensor, nn.Linear] | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
         """`query`: attend from that position alone (keys and values from all), [B, 1, H].
         `shared_except`: the sequences equal the first but at that position, so the others are
         projected once for all. `maps_of`: return the whole maps of these sequences only (with
-        `query`, their other rows are computed for the maps alone)."""
+        `query`, their other rows are computed for the maps alone). `geometry`: the region
+        pairs' embedding [B, M, M, D] and this layer's projection (GeometryValues)."""
         b, length, h = x.shape
         full_bias = bias
         if shared_except is not None:
@@ -272,7 +310,10 @@ class SelfAttention(nn.Module):
             bias = bias[:, :, query:query + 1]
         q, k, v = (self._heads(t) for t in (q, k, v))
         probs = self._probs(q, k, key_mask, bias)
-        y = (self.attention_dropout(probs) @ v).transpose(1, 2).reshape(b, q.shape[2], h)
+        dropped = self.attention_dropout(probs)
+        y = self.out((dropped @ v).transpose(1, 2).reshape(b, q.shape[2], h))
+        if geometry is not None:
+            y = y + self._carried(dropped, query, *geometry)
         if maps_of is not None:
             if query is None:
                 probs = probs[maps_of]
@@ -280,7 +321,22 @@ class SelfAttention(nn.Module):
                 rows = self._heads(F.linear(x[maps_of], self.qkv.weight[:h], self.qkv.bias[:h]))
                 probs = self._probs(rows, k[maps_of], key_mask[maps_of],
                                     None if full_bias is None else full_bias[maps_of])
-        return self.out(y), probs
+        return y, probs
+
+    @staticmethod
+    def _carried(probs: torch.Tensor, query: int | None, pairs: torch.Tensor,
+                 project: nn.Linear) -> torch.Tensor:
+        """Each region query's head-weighted mean of the pair embedding over the region keys,
+        projected; zero for word-piece queries (a word has no box)."""
+        b, length, regions = probs.shape[0], probs.shape[-1], pairs.shape[1]
+        text = length - regions
+        if query is None:
+            weights, rows = probs[:, :, text:, text:], pairs
+        else:
+            weights, rows = probs[:, :, :, text:], pairs[:, query - text:query - text + 1]
+        carried = torch.einsum("bhij,bijd->bihd", weights, rows.to(weights.dtype))
+        out = project(carried.reshape(b, carried.shape[1], -1).to(project.weight.dtype))
+        return out if query is not None else F.pad(out, (0, 0, text, 0))
 
     def _heads(self, t: torch.Tensor) -> torch.Tensor:
         """[B, L, H] -> [B, heads, L, H / heads]."""
@@ -309,8 +365,10 @@ class TransformerLayer(nn.Module):
 
     def forward(self, x: torch.Tensor, key_mask: torch.Tensor, bias: torch.Tensor | None = None,
                 query: int | None = None, shared_except: int | None = None,
-                maps_of: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        a, probs = self.attention(x, key_mask, bias, query, shared_except, maps_of)
+                maps_of: torch.Tensor | None = None,
+                geometry: tuple[torch.Tensor, nn.Linear] | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        a, probs = self.attention(x, key_mask, bias, query, shared_except, maps_of, geometry)
         if query is not None:
             x = x[:, query:query + 1]
         x = self.attention_norm(x + self.dropout(a))
@@ -340,6 +398,7 @@ class TargetDependentUniter(nn.Module):
         self.layers = nn.ModuleList(TransformerLayer(config) for _ in range(config.num_layers))
         self.geometry_bias = GeometryBias(config) if config.geometry_bias else None
         self.geometry_gates = GeometryGates(config) if config.geometry_gates else None
+        self.geometry_values = GeometryValues(config) if config.geometry_values else None
         self.pooler = nn.Linear(config.hidden_size, config.hidden_size)
         self.classifier = nn.Linear(config.hidden_size, config.num_labels)
         self.apply(self._init_weights)
@@ -347,6 +406,8 @@ class TargetDependentUniter(nn.Module):
             self.geometry_bias.zero_output()
         if self.geometry_gates is not None:
             self.geometry_gates.reset()
+        if self.geometry_values is not None:
+            self.geometry_values.reset()
 
     @staticmethod
     def _init_weights(module: nn.Module) -> None:
@@ -406,6 +467,9 @@ class TargetDependentUniter(nn.Module):
                     else module(batch.region_loc[order], layout.text_len))
 
         biases, patterns = geometry(self.geometry_bias), geometry(self.geometry_gates)
+        values = self.geometry_values
+        pairs = (None if values is None else values.of_scene(batch.region_loc, order)
+                 if batch.one_scene else values(batch.region_loc[order]))
         attentions = []
         last = len(self.layers) - 1
         # a scene's candidates differ only at the target token until the first layer mixes it in
@@ -416,7 +480,8 @@ class TargetDependentUniter(nn.Module):
                 gated = self.geometry_gates.gated(i, patterns[i], x)
                 bias = gated if bias is None else bias + gated
             x, probs = layer(x, key_mask, bias, only if i == last else None,
-                             shared if i == 0 else None, maps_of)
+                             shared if i == 0 else None, maps_of,
+                             None if values is None else (pairs, values.out[i]))
             if output_attentions or maps_of is not None:
                 attentions.append(probs)
         return x, key_mask, tuple(attentions) if attentions else None

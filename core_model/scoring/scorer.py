@@ -261,9 +261,11 @@ class Scorer:
         """Candidates per forward: as many as fit the memory budget, at most `max_batch`."""
         c = self.config
         width = 6 * c.hidden_size + 2 * c.intermediate_size
-        # scores and probabilities, plus the geometry biases of every layer (and their gather)
-        square = c.num_heads * length * (2 + (2 * c.num_layers if c.geometry_bias else 0)
-                                         + 2 * c.num_layers * c.geometry_gates)
+        # scores and probabilities, the geometry biases of every layer (and their gather), and
+        # the relative boxes that the geometry values carry
+        square = length * (c.num_heads * (2 + (2 * c.num_layers if c.geometry_bias else 0)
+                                          + 2 * c.num_layers * c.geometry_gates)
+                           + 2 * c.geometry_values)
         per_sequence = 4 * length * (width + square)
         return int(max(1, min(self.max_batch, MEMORY_BUDGET_BYTES // per_sequence)))
 

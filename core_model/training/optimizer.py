@@ -17,9 +17,9 @@ def learning_rate(step: int, cfg: TrainConfig) -> float:
 
 def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
     """AdamW; no weight decay on biases, LayerNorms and other 1-d parameters; the geometry
-    bias's and gates' own learning rate scaled by cfg.geometry_lr_scale (`lr_scale` of their
-    groups)."""
-    geometry = {id(p) for name in ("geometry_bias", "geometry_gates")
+    bias's, gates' and values' own learning rate scaled by cfg.geometry_lr_scale (`lr_scale`
+    of their groups)."""
+    geometry = {id(p) for name in ("geometry_bias", "geometry_gates", "geometry_values")
                 if getattr(model, name, None) is not None
                 for p in getattr(model, name).parameters()}
     trainable = [p for p in model.parameters() if p.requires_grad]

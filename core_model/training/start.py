@@ -20,7 +20,7 @@ from .train_config import TrainConfig
 from .uniter_init import apply_uniter_init
 
 # Config switches whose modules a model may add on top of an --init that lacks them.
-GROWABLE = ("geometry_bias", "geometry_gates")
+GROWABLE = ("geometry_bias", "geometry_gates", "geometry_values")
 
 
 def initial_model(model_config: ModelConfig, cfg: TrainConfig, tokenizer: InstructionTokenizer,
