@@ -217,8 +217,12 @@ def test_eval_prints_and_writes_top1_and_compare_reads_it(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["top1"]["all"]["n"] == 4 and out["top1_records"] == str(tmp_path / "t.jsonl")
     assert main(common + ["--json", "--no-top1"]) == 0
-    assert list(json.loads(capsys.readouterr().out)) == [
-        "metrics", "by_kind", "by_candidate", "temperature", "predictions"]
+    out = json.loads(capsys.readouterr().out)
+    assert list(out) == ["metrics", "by_kind", "by_candidate", "temperature", "predictions",
+                         "spelling"]
+    assert out["spelling"] == {"mended": 0}        # the shipped model carries a lexicon
+    assert main(common + ["--json", "--no-top1", "--no-spelling"]) == 0
+    assert json.loads(capsys.readouterr().out)["spelling"] is None
 
     assert main(["compare", str(tmp_path / "t.jsonl"), str(tmp_path / "top1-test.jsonl")]) == 0
     compared = capsys.readouterr().out

@@ -432,6 +432,21 @@ def test_a_new_tab_on_the_start_scene_waits_for_no_model(server, scorer, monkeyp
         app.stop()
 
 
+def test_the_page_says_which_typos_it_mended(server, scorer):
+    from core_model.data.spelling import SpellingFix
+    words = {"grab": 50, "the": 50, "red": 50, "bottle": 50}
+    mending = Scorer(scorer.model, scorer.tokenizer,
+                     spelling=SpellingFix(words, scorer.tokenizer.whole_words()))
+    page = make_page(server, mending)
+    page.set_instruction("grab the red botle")
+    shown = page.instruction.pieces.content
+    assert "tdu-mended" in shown and "<s>botle</s> &rarr; <b>bottle</b>" in shown
+    assert page.session.result.instruction == "grab the red botle"
+    page.set_instruction("grab the red bottle")
+    assert "tdu-mended" not in page.instruction.pieces.content
+    page.close()
+
+
 def test_while_typing_the_figures_wait_for_a_pause_and_show_the_last_instruction(
         server, scorer, monkeypatch):
     import time

@@ -176,6 +176,10 @@ def pieces_html(encoding: Encoding) -> str:
                      f'padding:1px 3px;margin:1px;border-radius:3px;display:inline-block">'
                      f'{esc(" ".join(word.pieces))}</span>')
     notes = []
+    if encoding.corrections:
+        notes.append('<span class="tdu-mended">read as typo fixes: ' + ", ".join(
+            f"<s>{esc(c.wrong)}</s> &rarr; <b>{esc(c.right)}</b>" for c in encoding.corrections)
+            + "</span>")
     oov = encoding.oov_words
     if oov:
         notes.append("OOV: " + ", ".join(

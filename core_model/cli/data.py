@@ -1,5 +1,6 @@
 """`tdu data check DIR`: what the loader sees in a dataset folder, and every problem in it;
-`tdu data merge` and `tdu data perturb` (robustness sets, core_model/data/perturb.py)."""
+`tdu data merge`, `tdu data perturb` (robustness sets, core_model/data/perturb.py) and
+`tdu data lexicon` (the words a checkpoint mends typos to, core_model/data/spelling.py)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import sys
 from ..data.formats import read_split
 from ..data.perturb import PERTURB_KINDS
 from ..data.pfnpic import SPLITS, DatasetError, Problem
+from ..data.spelling import MIN_COUNT, LexiconError, count_words, write_lexicon
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,9 +39,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     perturb.add_argument("--seed", type=int, default=0, help="seed of the edits (default: 0)")
     perturb.add_argument("--out", required=True)
     perturb.add_argument("--overwrite", action="store_true")
+    lexicon = sub.add_parser("lexicon", help="write CHECKPOINT/lexicon.json: the words of the "
+                             "training instructions, which `tdu eval`, the viewer and "
+                             "recordings mend typos to")
+    lexicon.add_argument("root", help="the folder the checkpoint was trained on")
+    lexicon.add_argument("--checkpoint", required=True, help="checkpoint folder")
+    lexicon.add_argument("--min-count", type=int, default=MIN_COUNT,
+                         help=f"keep words seen this often (default {MIN_COUNT}: rarer ones "
+                              f"are mostly typos the generator planted)")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.data_command == "lexicon":
+        return write_checkpoint_lexicon(args.root, args.checkpoint, args.min_count)
     if args.data_command == "perturb":
         from ..data.perturb import perturb_split
         try:
@@ -80,3 +92,20 @@ def run(args: argparse.Namespace) -> int:
         print(p)
     print(f"{len(problems)} problems" if problems else "no problems")
     return 1 if problems else 0
+
+
+def write_checkpoint_lexicon(root: str, checkpoint: str, min_count: int) -> int:
+    from ..model.checkpoint import CheckpointError, resolve_checkpoint
+    try:
+        folder = resolve_checkpoint(checkpoint)
+        train = read_split(root, "train")
+        counts = count_words(t for r in train.records for o in r.objects
+                             for t in o.instructions)
+        path = write_lexicon(folder, counts, f"{root} train", min_count)
+    except (DatasetError, CheckpointError, LexiconError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    kept = sum(n >= min_count for n in counts.values())
+    print(f"wrote {path}: {kept} of {len(counts)} words of {train.num_instructions} "
+          f"training instructions (seen {min_count} times or more)")
+    return 0

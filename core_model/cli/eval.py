@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..data.dataset import split_for_checkpoint
+from ..data.spelling import LEXICON_FILE, SpellingFix
 from ..model.backbone import BACKBONE_HELP, open_backbone
 from ..model.checkpoint import load_checkpoint, resolve_checkpoint, temperature_of
 from ..model.paths import BUNDLED_DEMO
@@ -51,6 +52,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--top1-out", default=None, metavar="FILE",
                    help="where to write the top-1 JSON lines, one per (image, instruction), "
                         "for `tdu compare` (default: top1-SPLIT.jsonl next to the predictions)")
+    p.add_argument("--no-spelling", action="store_true",
+                   help="read the instructions as written, without mending typos by the "
+                        "checkpoint's lexicon.json")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
 
 
@@ -58,10 +62,12 @@ def run(args: argparse.Namespace) -> int:
     checkpoint = resolve_checkpoint(args.checkpoint)   # it names the predictions and their file
     backbone = open_backbone(args.backbone)
     model, tokenizer, meta = load_checkpoint(checkpoint, backbone=backbone)
+    spelling = (None if args.no_spelling
+                else SpellingFix.of_checkpoint(checkpoint, tokenizer.whole_words()))
     dataset = split_for_checkpoint(args.data, args.split, model.config, tokenizer, meta,
                                    size=None if args.size == "all" else args.size,
                                    data_seed=args.data_seed, features=args.features,
-                                   backbone=backbone)
+                                   backbone=backbone, spelling=spelling)
     temperature = temperature_of(meta)   # 1 unless `tdu calibrate` fitted one
     probs = predict(model, dataset, temperature=temperature)
     labels = np.array([s.label for s in dataset.samples])
@@ -72,18 +78,23 @@ def run(args: argparse.Namespace) -> int:
     write_predictions(path, predictions_of(dataset.samples, probs, args.split, str(checkpoint)))
     top1 = top1_path = None
     if not args.no_top1:
-        scenes = score_scenes(Scorer(model, tokenizer, meta=meta), dataset, split=args.split,
+        scenes = score_scenes(Scorer(model, tokenizer, meta=meta, spelling=spelling), dataset,
+                              split=args.split,
                               checkpoint=str(checkpoint), boxes=not args.no_boxes)
         top1 = summarize(scenes)
         top1_path = Path(args.top1_out or path.with_name(f"top1-{args.split}.jsonl"))
         write_scenes(top1_path, scenes)
     if args.json:
         out = {"metrics": metrics, "by_kind": by_kind, "by_candidate": by_candidate,
-               "temperature": temperature, "predictions": str(path)}
+               "temperature": temperature, "predictions": str(path),
+               "spelling": None if spelling is None else {"mended": dataset.mended}}
         if top1 is not None:
             out.update(top1=top1, top1_records=str(top1_path))
         print(json.dumps(out, indent=2))
     else:
+        if spelling is not None:
+            print(f"spelling: {dataset.mended} distinct instructions mended by "
+                  f"{checkpoint / LEXICON_FILE} (--no-spelling reads them as written)")
         print(format_report(metrics, by_kind, by_candidate))
         if top1 is not None:
             print(format_summary(top1))

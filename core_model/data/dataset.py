@@ -36,6 +36,7 @@ from .samples import (
     subsample_pairs,
 )
 from .scene import Scene, crop_regions, load_image
+from .spelling import SpellingFix
 
 
 class DataConfigError(ValueError):
@@ -165,7 +166,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
                  context_fraction: float = 1.0, hard_negatives: float = 0.0,
                  place_swaps: float = 0.0, backbone: VisionBackbone | None = None,
                  backbone_pixels: bool = False, max_problems_shown: int = 10,
-                 groups: int = 0, noise: float = 0.0, absent: float = 0.0):
+                 groups: int = 0, noise: float = 0.0, absent: float = 0.0,
+                 spelling: SpellingFix | None = None):
         self.root, self.split, self.config, self.seed = Path(root), split, config, seed
         if not 0 < context_fraction <= 1:
             raise ValueError(f"context_fraction must be in (0, 1]; got {context_fraction}")
@@ -219,8 +221,13 @@ class MLUFIDataset(torch.utils.data.Dataset):
                                          leave=False)}
         self.context_slots = {name: context_slots(len(r.boxes), context_fraction, seed, name)
                               for name, r in self.regions.items()}
-        self.token_ids = tokenize_all([s.instruction for s in self.samples], tokenizer,
-                                    config.max_text_len, f"{root} {split}")
+        texts = [s.instruction for s in self.samples]
+        self.mended = 0              # distinct instructions whose spelling was mended
+        if spelling is not None:     # as the scorer reads them (Scorer.encode)
+            mended = {t: spelling.correct(t)[0] for t in set(texts)}
+            texts = [mended[t] for t in texts]
+            self.mended = sum(mended[t] != t for t in mended)
+        self.token_ids = tokenize_all(texts, tokenizer, config.max_text_len, f"{root} {split}")
         self.pad_id = tokenizer.pad_id
         self.regions_encoded = False
 
@@ -393,7 +400,8 @@ def split_for_checkpoint(data: str | Path, split: str, config: ModelConfig,
                          size: int | str | None = "paper", data_seed: int | None = None,
                          features: str | Path | None = None,
                          progress: bool = True,
-                         backbone: VisionBackbone | None = None) -> MLUFIDataset:
+                         backbone: VisionBackbone | None = None,
+                         spelling: SpellingFix | None = None) -> MLUFIDataset:
     """The split as the checkpoint was trained on it: its data seed, features folder and
     context fraction, unless given; a backbone model's regions pooled once per image."""
     train_cfg = meta.get("extra", {}).get("train_config", {})
@@ -401,4 +409,4 @@ def split_for_checkpoint(data: str | Path, split: str, config: ModelConfig,
     return MLUFIDataset(data, split, config, tokenizer, size=size, seed=seed,
                         features_dir=features or train_cfg.get("features_dir"),
                         context_fraction=train_cfg.get("context_fraction", 1.0),
-                        progress=progress, backbone=backbone)
+                        progress=progress, backbone=backbone, spelling=spelling)

@@ -58,6 +58,8 @@ class Encoding:
     truncated: bool = False
     original_length: int = 0    # pieces before truncation, including [CLS] and [SEP]
     piece_word: list[int | None] = field(default_factory=list)  # word index of every piece
+    typed: str | None = None    # the instruction as typed, when its spelling was mended
+    corrections: list = field(default_factory=list)   # spelling.Correction, in order
 
     @property
     def oov_words(self) -> list[Word]:
@@ -172,6 +174,10 @@ class InstructionTokenizer:
                 f"punctuation ({' '.join(encoding.pieces[1:-1])}); this model reads English "
                 f"words")
         return encoding
+
+    def whole_words(self) -> set[str]:
+        """The vocabulary's entries that are whole words, not continuation pieces."""
+        return {w for w in self._hf.get_vocab() if w.isalpha()}
 
     def save(self, folder: str | Path) -> None:
         self._hf.save_pretrained(str(folder))

@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from ..data.scene import Scene, SceneError, crop_regions
+from ..data.spelling import SpellingFix
 from ..model.backbone import VisionBackbone, attached_backbone
 from ..model.batching import scene_batch
 from ..model.checkpoint import temperature_of
@@ -75,8 +76,10 @@ class ScoreResult:
 class Scorer:
     def __init__(self, model: TargetDependentUniter, tokenizer: InstructionTokenizer, *,
                  dtype: torch.dtype = torch.float32, max_batch: int = 64,
-                 meta: dict | None = None):
+                 meta: dict | None = None, spelling: SpellingFix | None = None):
+        """`spelling`: mend typos before reading an instruction (core_model/data/spelling.py)."""
         self.model = model.eval().to(dtype)
+        self.spelling = spelling
         self.tokenizer = tokenizer
         self.config = model.config
         self.dtype = dtype
@@ -87,15 +90,18 @@ class Scorer:
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, dtype: torch.dtype = torch.float32,
-                        backbone: str | Path | VisionBackbone | None = None, **kwargs) -> Scorer:
+                        backbone: str | Path | VisionBackbone | None = None,
+                        spelling: bool = True, **kwargs) -> Scorer:
         """`path`: a checkpoint or a run folder (its best/). `backbone`: the vision model (or
-        its folder) a backbone checkpoint was trained on."""
+        its folder) a backbone checkpoint was trained on. `spelling`: mend typos with the
+        checkpoint's lexicon, when it has one."""
         from ..model.checkpoint import load_checkpoint, resolve_checkpoint
         if backbone is not None and not isinstance(backbone, VisionBackbone):
             backbone = VisionBackbone(backbone)
         folder = resolve_checkpoint(path)
         model, tokenizer, meta = load_checkpoint(folder, backbone=backbone)
-        scorer = cls(model, tokenizer, dtype=dtype, meta=meta, **kwargs)
+        fix = SpellingFix.of_checkpoint(folder, tokenizer.whole_words()) if spelling else None
+        scorer = cls(model, tokenizer, dtype=dtype, meta=meta, spelling=fix, **kwargs)
         scorer.checkpoint = folder
         return scorer
 
@@ -181,7 +187,7 @@ class Scorer:
                 layout: SequenceLayout, maps: dict[int, np.ndarray],
                 attention: np.ndarray | None = None) -> ScoreResult:
         return ScoreResult(
-            instruction=encoding.text, encoding=encoding,
+            instruction=encoding.typed or encoding.text, encoding=encoding,
             probs=probabilities(logits, self.temperature), logits=logits, layout=layout,
             attention=attention, maps=maps,
             compute_maps=((lambda ks: self.candidates(prepared, encoding, ks)[1])
@@ -244,10 +250,18 @@ class Scorer:
                            relevance=relevance, grad_input=grad_input, logits=logits)
 
     def encode(self, instruction: str | Encoding) -> Encoding:
-        """The instruction as the model reads it: tokenized, truncated, checked readable."""
-        return (instruction if isinstance(instruction, Encoding)
-                else self.tokenizer.check_readable(
-                    self.tokenizer.tokenize(instruction, self.config.max_text_len)))
+        """The instruction as the model reads it: typos mended (when the scorer has a
+        lexicon), tokenized, truncated, checked readable."""
+        if isinstance(instruction, Encoding):
+            return instruction
+        text, changes = ((instruction, []) if self.spelling is None
+                         or not isinstance(instruction, str)
+                         else self.spelling.correct(instruction))
+        encoding = self.tokenizer.check_readable(
+            self.tokenizer.tokenize(text, self.config.max_text_len))
+        if changes:
+            encoding.typed, encoding.corrections = instruction, changes
+        return encoding
 
     def _forward(self, prepared: PreparedScene, encoding: Encoding, candidates,
                  attention: bool, maps_of: torch.Tensor | None = None):
