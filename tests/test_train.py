@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from core_model import make_config
+from core_model import Scorer, make_config
 from core_model.data.dataset import DataConfigError, MLUFIDataset, training_order
 from core_model.data.samples import Sample
 from core_model.model.checkpoint import CheckpointError, load_checkpoint
@@ -53,6 +53,11 @@ def test_short_training_lowers_the_loss(toy, tmp_path):
     assert summary["best_step"] in (100, 200)
     assert (tmp_path / "run" / "best" / "model.safetensors").is_file()
     assert 0.0 <= summary["test_accuracy"] <= 1.0
+    # each checkpoint knows its training words, so the scorer mends typos to them
+    from core_model.data.spelling import LEXICON_FILE
+    words = json.loads((tmp_path / "run" / "best" / LEXICON_FILE).read_text())["words"]
+    assert words and all(n >= 20 for n in words.values())
+    assert Scorer.from_checkpoint(tmp_path / "run").spelling.words == words
 
 
 def test_resume_continues_exactly(toy, tmp_path):

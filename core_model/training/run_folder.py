@@ -4,16 +4,19 @@
   metrics.jsonl          one JSON object per log step and per evaluation
   latest/                checkpoint + trainer_state.pt (optimizer, schedule, data position, RNG)
   best/                  checkpoint at the best validation accuracy so far
+  (each checkpoint also has lexicon.json: the training words that typos are mended to)
   summary.json           written at the end: best step, its validation and test accuracy
 """
 
 from __future__ import annotations
 
 import json
+from collections import Counter
 from pathlib import Path
 
 import torch
 
+from ..data.spelling import MIN_COUNT, write_lexicon
 from ..model.checkpoint import drop_records_after, save_checkpoint
 from ..model.model import TargetDependentUniter
 from ..model.tokenizer import InstructionTokenizer
@@ -24,8 +27,10 @@ STATE_FILE = "trainer_state.pt"
 class Run:
     """The run folder: metrics log, JSON files and checkpoints; on other ranks, nothing."""
 
-    def __init__(self, out: Path, rank: int):
+    def __init__(self, out: Path, rank: int, words: Counter | None = None, source: str = ""):
+        """`words`: the training instructions' word counts, for each checkpoint's lexicon."""
         self.out, self.rank = out, rank
+        self.words, self.source = words, source
         if rank == 0:
             out.mkdir(parents=True, exist_ok=True)
 
@@ -49,6 +54,8 @@ class Run:
         if self.rank != 0:
             return
         folder = save_checkpoint(self.out / name, model, tokenizer, extra=extra)
+        if self.words and max(self.words.values()) >= MIN_COUNT:   # else too few to trust
+            write_lexicon(folder, self.words, self.source)
         if state is not None:
             tmp = folder / (STATE_FILE + ".tmp")
             torch.save(state, tmp)

@@ -19,6 +19,7 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from ..data.dataset import MLUFIDataset
+from ..data.spelling import count_words
 from ..model.backbone import VisionBackbone, open_backbone, with_backbone
 from ..model.checkpoint import LATEST_DIR
 from ..model.config import ModelConfig
@@ -66,7 +67,9 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
     place_heads = place[0] if place else None
     loop = restored(state, optimizer, place_heads, started) if state else Progress(started)
     ddp = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
-    run = Run(out, rank)
+    run = Run(out, rank, count_words(t for r in datasets["train"].records.values()
+                                     for o in r.objects for t in o.instructions),
+              f"{data} train")
     if resume:
         run.drop_records_after(loop.step)
     else:
