@@ -23,13 +23,14 @@ from pathlib import Path
 import numpy as np
 
 from core_model.data.dataset import MLUFIDataset
+from core_model.data.spelling import LEXICON_FILE, SpellingFix
 from core_model.model.checkpoint import load_checkpoint, read_meta
 from core_model.model.paths import BUNDLED_DEMO
 from core_model.scoring.evaluate import accuracy_by_kind, confusion, predict
 from core_model.scoring.referring import score_scenes, summarize
 from core_model.scoring.scorer import Scorer
 
-KEEP = ("config.json", "model.safetensors", "tokenizer")
+KEEP = ("config.json", "model.safetensors", "tokenizer", LEXICON_FILE)
 
 
 def main() -> None:
@@ -47,15 +48,18 @@ def main() -> None:
     train_config = json.loads((args.run / "train_config.json").read_text())
     model, tokenizer, meta = load_checkpoint(args.run / "best")
     seed = meta["extra"]["train_config"]["data_seed"]
+    # read as `tdu eval` reads: typos mended when the run wrote a lexicon
+    spelling = SpellingFix.of_checkpoint(args.run / "best", tokenizer.whole_words())
     rows = []
     for folder in domain_folders(Path(train_config["data"])):
         domain = json.loads((folder / "synth.json").read_text())["domain"]
         ds = MLUFIDataset(folder, "test", model.config, tokenizer, size="paper", seed=seed,
-                          progress=False)
+                          progress=False, spelling=spelling)
         probs = predict(model, ds)
         m = confusion(np.array([s.label for s in ds.samples]), probs > 0.5)
         kinds = accuracy_by_kind(ds.samples, probs)
-        scenes = score_scenes(Scorer(model, tokenizer, meta=meta), ds, split="test",
+        scenes = score_scenes(Scorer(model, tokenizer, meta=meta, spelling=spelling), ds,
+                              split="test",
                               checkpoint=str(args.run / "best"), progress=False, boxes=False)
         rows.append((domain, m, kinds, summarize(scenes)))
 
@@ -69,6 +73,11 @@ def main() -> None:
         "benchmark (both domains in one folder), shipped in `core_model/demo_model/` and opened "
         "by `Scorer.default()` and `tdu-viewer`. This card is written by "
         "`python scripts/make_demo_card.py --run RUN --ship`.", "",
+        (f"Before the model reads an instruction, typos are mended against `{LEXICON_FILE}`, "
+         f"the {len(spelling.words)} words its training instructions use at least 20 times "
+         f"(`core_model/data/spelling.py`); the figures below read the test instructions so."
+         if spelling else f"This run has no `{LEXICON_FILE}`: instructions are read as "
+         f"written."), "",
         "## How it was made", "",
         "Data (deterministic for its seed):", "", "```bash"]
     lines += dict.fromkeys([*(previous.data if previous else []),
@@ -126,7 +135,8 @@ def main() -> None:
         BUNDLED_DEMO.mkdir(parents=True)
         for name in KEEP:
             src = args.run / "best" / name
-            (shutil.copytree if src.is_dir() else shutil.copy2)(src, BUNDLED_DEMO / name)
+            if src.exists():         # a run too small for a lexicon ships without one
+                (shutil.copytree if src.is_dir() else shutil.copy2)(src, BUNDLED_DEMO / name)
         print(f"shipped {args.run / 'best'} -> {BUNDLED_DEMO}")
 
 

@@ -42,7 +42,8 @@ def test_real_words_and_far_typos_stay_as_written(fix):
     # whole words of the vocabulary that training never used are meant: synonyms pass
     for text in ("fetch the crimson flask on the tray", "grab the red bottle"):
         assert fix.correct(text) == (text, [])
-    assert fix.word("wnay") == "wnay"      # two edits from "want", and short: one edit only
+    assert fix.word("lfte") == "left"      # two edits in four letters
+    assert fix.word("xbg") == "xbg"        # two edits from "bag", and three letters: one only
     assert fix.word("xqzvw") == "xqzvw"    # nothing near
 
 

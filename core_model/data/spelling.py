@@ -1,6 +1,6 @@
 """Typos mended before the model reads an instruction: each word that is neither in the
 words the model was trained on nor a whole word of the tokenizer's vocabulary becomes the
-closest trained word, if one lies within one edit (words of up to four letters) or two.
+closest trained word, if one lies within one edit (words of up to three letters) or two.
 
 WordPiece cuts a misspelt word into pieces the model never saw together ("botom" ->
 "bot", "##om"), and one such word cost the demo model about 20 points of top-1
@@ -80,7 +80,7 @@ class SpellingFix:
         lower = word.lower()
         if lower in self.known:
             return word
-        cap = 1 if len(lower) <= 4 else 2
+        cap = 1 if len(lower) <= 3 else 2    # two edits turn most short words into others
         near = process.extract(lower, self._choices, scorer=OSA.distance, score_cutoff=cap,
                                limit=None)
         if not near:
