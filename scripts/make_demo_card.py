@@ -66,6 +66,9 @@ def main() -> None:
     weights = args.run / "best" / "model.safetensors"
     previous = (shipped_before(args.card.read_text())
                 if starts_from_bundled_demo(train_config) else None)
+    if previous is not None and BUNDLED_DEMO.is_dir() and \
+            (BUNDLED_DEMO / "model.safetensors").read_bytes() == weights.read_bytes():
+        previous = previous.without_last_stage(summary["wall_seconds"])   # the card's own run
     chain_wall = chain_seconds(train_config, summary) + (previous.seconds if previous else 0)
     lines = [
         "# The shipped demo model", "",
@@ -209,6 +212,12 @@ class ShippedBefore:
     data: list[str]
     stages: list[str]
     seconds: float
+
+    def without_last_stage(self, seconds: float) -> ShippedBefore:
+        """The history before its last stage: for a card rewritten from the run it describes
+        (shipped already), whose stage would otherwise be listed twice."""
+        last = max(i for i, line in enumerate(self.stages) if line.startswith("Training"))
+        return ShippedBefore(self.data, self.stages[:last], self.seconds - seconds)
 
 
 def starts_from_bundled_demo(train_config: dict) -> bool:
