@@ -133,7 +133,8 @@ def test_typing_fast_shows_only_the_last_instructions_ranking(server, scorer):
     page = make_page(server, scorer)
     page.scoring = queue
     rescore = page.session.rescore
-    page.session.rescore = lambda text: (time.sleep(0.5), rescore(text))[1]   # a slow model
+    # a slow model
+    page.session.rescore = lambda text, known=None: (time.sleep(0.5), rescore(text, known))[1]
     shown = []
     redraw = page.redraw
     page.redraw = lambda *a, **k: (shown.append((time.perf_counter(), page.session.instruction)),
