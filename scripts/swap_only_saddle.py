@@ -88,7 +88,7 @@ def main() -> None:
         with torch.autocast("cpu", dtype=torch.bfloat16):
             out = model(batch, output_hidden=True)
             target = torch.from_numpy(labels[idx])
-            place = heads.loss(out.hidden[:, batch.layout.target], target[:, 0], target[:, 1])
+            place = heads.loss(out.hidden[:, batch.layout.target], target)
         optimizer.zero_grad(set_to_none=True)
         (out.loss + args.place_aux * place).backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 2.0)

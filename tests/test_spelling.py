@@ -12,6 +12,7 @@ from core_model.data.spelling import (
     LexiconError,
     SpellingFix,
     count_words,
+    frequent_words,
     write_lexicon,
 )
 
@@ -65,12 +66,13 @@ def test_the_scorer_reads_the_mended_instruction_and_keeps_the_typed_one(tokeniz
 def test_a_checkpoint_carries_its_lexicon_and_a_broken_one_is_named(tmp_path, tokenizer):
     counts = count_words(["grab the bottle", "Grab the BOTTLE", "the botlte"])
     assert counts["bottle"] == 2 and counts["grab"] == 2
-    path = write_lexicon(tmp_path, counts, "three lines", min_count=2)
+    path = write_lexicon(tmp_path, frequent_words(counts, "three lines", min_count=2),
+                         "three lines", min_count=2)
     assert json.loads(path.read_text())["words"] == {"bottle": 2, "grab": 2, "the": 3}
     loaded = SpellingFix.of_checkpoint(tmp_path, tokenizer.whole_words())
     assert loaded.word("botlte") == "bottle"     # seen once: a typo, not a word to keep
     with pytest.raises(LexiconError, match="no word occurs 9 times"):
-        write_lexicon(tmp_path, counts, "three lines", min_count=9)
+        frequent_words(counts, "three lines", min_count=9)
     (tmp_path / LEXICON_FILE).write_text("{not json")
     with pytest.raises(LexiconError, match="tdu data lexicon"):
         SpellingFix.of_checkpoint(tmp_path, tokenizer.whole_words())

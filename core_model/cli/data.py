@@ -10,7 +10,13 @@ import sys
 from ..data.formats import read_split
 from ..data.perturb import PERTURB_KINDS
 from ..data.pfnpic import SPLITS, DatasetError, Problem
-from ..data.spelling import MIN_COUNT, LexiconError, count_words, write_lexicon
+from ..data.spelling import (
+    MIN_COUNT,
+    LexiconError,
+    frequent_words,
+    instruction_words,
+    write_lexicon,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -99,13 +105,12 @@ def write_checkpoint_lexicon(root: str, checkpoint: str, min_count: int) -> int:
     try:
         folder = resolve_checkpoint(checkpoint)
         train = read_split(root, "train")
-        counts = count_words(t for r in train.records for o in r.objects
-                             for t in o.instructions)
-        path = write_lexicon(folder, counts, f"{root} train", min_count)
+        counts = instruction_words(train.records)
+        words = frequent_words(counts, f"{root} train", min_count)
+        path = write_lexicon(folder, words, f"{root} train", min_count)
     except (DatasetError, CheckpointError, LexiconError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    kept = sum(n >= min_count for n in counts.values())
-    print(f"wrote {path}: {kept} of {len(counts)} words of {train.num_instructions} "
+    print(f"wrote {path}: {len(words)} of {len(counts)} words of {train.num_instructions} "
           f"training instructions (seen {min_count} times or more)")
     return 0

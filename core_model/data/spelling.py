@@ -41,12 +41,22 @@ def count_words(instructions: Iterable[str]) -> Counter:
     return Counter(w.lower() for text in instructions for w in WORD.findall(text))
 
 
-def write_lexicon(folder: str | Path, counts: Counter, source: str,
-                  min_count: int = MIN_COUNT) -> Path:
-    """FOLDER/lexicon.json: the words seen at least `min_count` times, with their counts."""
+def instruction_words(records: Iterable) -> Counter:
+    """`count_words` over every instruction of the records (a split's `ImageRecord`s)."""
+    return count_words(t for r in records for o in r.objects for t in o.instructions)
+
+
+def frequent_words(counts: Counter, source: str, min_count: int = MIN_COUNT) -> dict[str, int]:
+    """The words seen at least `min_count` times, with their counts: a lexicon's words."""
     words = {w: n for w, n in sorted(counts.items()) if n >= min_count}
     if not words:
         raise LexiconError(f"no word occurs {min_count} times in {source}")
+    return words
+
+
+def write_lexicon(folder: str | Path, words: dict[str, int], source: str,
+                  min_count: int = MIN_COUNT) -> Path:
+    """FOLDER/lexicon.json: `frequent_words` of `source`."""
     path = Path(folder) / LEXICON_FILE
     path.write_text(json.dumps({"source": source, "min_count": min_count, "words": words},
                                indent=0) + "\n")

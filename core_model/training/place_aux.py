@@ -23,14 +23,14 @@ class PlaceHeads(torch.nn.Module):
         self.named = torch.nn.Linear(hidden_size, num_places + 1)  # the last: none named
         self.own = torch.nn.Linear(hidden_size, num_places)
 
-    def loss(self, target_state: torch.Tensor, named: torch.Tensor,
-             own: torch.Tensor) -> torch.Tensor:
-        """Mean cross-entropy of each head over the samples that have its label (-1: none)."""
+    def loss(self, target_state: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+        """Mean cross-entropy of each head over the samples that have its label; labels [B, 2]
+        (named, own), -1: unknown."""
         total = target_state.new_zeros((), dtype=torch.float32)
-        for head, labels in ((self.named, named), (self.own, own)):
-            known = labels >= 0
+        for head, column in ((self.named, labels[:, 0]), (self.own, labels[:, 1])):
+            known = column >= 0
             if known.any():
-                total = total + F.cross_entropy(head(target_state[known]).float(), labels[known])
+                total = total + F.cross_entropy(head(target_state[known]).float(), column[known])
         return total
 
 
@@ -45,15 +45,3 @@ def place_heads_for(train_set: MLUFIDataset, hidden_size: int) -> tuple[PlaceHea
             f"{len(places)} places and {int(((named >= 0) & (named < len(places))).sum())} "
             f"instructions naming one")
     return PlaceHeads(hidden_size, len(places)), np.stack([named, own], axis=1)
-
-
-def add_place_heads(optimizer: torch.optim.Optimizer, train_set: MLUFIDataset, hidden_size: int,
-                    seed: int) -> tuple[PlaceHeads, np.ndarray]:
-    """`place_heads_for`, drawn under `seed` apart from the run's random stream (so its dropout
-    draws are those of a run without them), trained by `optimizer` without weight decay."""
-    with torch.random.fork_rng():
-        torch.manual_seed(seed)
-        heads, labels = place_heads_for(train_set, hidden_size)
-    optimizer.add_param_group({"params": list(heads.parameters()), "weight_decay": 0.0,
-                               "lr_scale": 1.0})
-    return heads, labels

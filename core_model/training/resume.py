@@ -18,7 +18,7 @@ from ..model.checkpoint import CheckpointError, load_checkpoint, load_training_s
 from ..model.config import ModelConfig
 from ..model.model import TargetDependentUniter
 from ..model.tokenizer import InstructionTokenizer
-from .place_aux import PlaceHeads
+from .aux import AuxLoss
 from .run_folder import STATE_FILE
 from .train_config import TrainConfig
 
@@ -27,8 +27,8 @@ PREDATES = {"bucket_pool": 0}
 
 
 class LogWindow:
-    """The steps since the last metrics line, (loss, accuracy, samples, place loss) each, and
-    the time the window opened, for samples per second."""
+    """The steps since the last metrics line, (loss, accuracy, samples, *auxiliary losses) each,
+    and the time the window opened, for samples per second."""
 
     def __init__(self, rows: list[tuple] | None = None):
         self.rows = [] if rows is None else rows
@@ -41,15 +41,16 @@ class LogWindow:
         """Open the window now: the time of an evaluation or a save is not training time."""
         self.opened = time.perf_counter()
 
-    def close(self, step: int, lr: float, grad_norm: torch.Tensor, place: bool) -> dict:
+    def close(self, step: int, lr: float, grad_norm: torch.Tensor,
+              aux_names: list[str] = ()) -> dict:
         """The window's metrics line; the next window opens now."""
         now = time.perf_counter()
         record = {"step": step, "loss": float(np.mean([w[0] for w in self.rows])),
                   "accuracy": float(np.mean([w[1] for w in self.rows])), "lr": lr,
                   "grad_norm": float(grad_norm),
                   "samples_per_s": sum(w[2] for w in self.rows) / max(now - self.opened, 1e-9)}
-        if place:
-            record["place_loss"] = float(np.mean([w[3] for w in self.rows]))
+        for k, name in enumerate(aux_names):
+            record[f"{name}_loss"] = float(np.mean([w[3 + k] for w in self.rows]))
         self.rows, self.opened = [], now
         return record
 
@@ -85,12 +86,12 @@ def resumed(latest: Path, model_config: ModelConfig, cfg: TrainConfig,
     return model, tokenizer, cfg, state
 
 
-def restored(state: dict, optimizer: torch.optim.Optimizer, place_heads: PlaceHeads | None,
+def restored(state: dict, optimizer: torch.optim.Optimizer, aux: list[AuxLoss],
              started: float) -> Progress:
-    """Load the optimizer, the place heads and the random state saved in `state`; the RNG last,
-    once nothing before the loop draws from it."""
-    if place_heads is not None:
-        place_heads.load_state_dict(state["place_heads"])
+    """Load the optimizer, the auxiliary heads and the random state saved in `state`; the RNG
+    last, once nothing before the loop draws from it."""
+    for a in aux:
+        a.heads.load_state_dict(state[f"{a.name}_heads"])
     optimizer.load_state_dict(state["optimizer"])
     torch.set_rng_state(state["torch_rng"])
     return Progress(started, state["step"], state["best"], LogWindow(state["log_window"]),
@@ -98,9 +99,9 @@ def restored(state: dict, optimizer: torch.optim.Optimizer, place_heads: PlaceHe
 
 
 def trainer_state(optimizer: torch.optim.Optimizer, progress: Progress, cfg: TrainConfig,
-                  place_heads: PlaceHeads | None) -> dict:
+                  aux: list[AuxLoss]) -> dict:
     """What trainer_state.pt holds: everything besides the weights that the next step reads."""
     return {"optimizer": optimizer.state_dict(), "step": progress.step, "best": progress.best,
             "torch_rng": torch.get_rng_state(), "train_config": asdict(cfg),
             "log_window": progress.window.rows, "wall_seconds": progress.wall_seconds(),
-            "place_heads": place_heads.state_dict() if place_heads is not None else None}
+            **{f"{a.name}_heads": a.heads.state_dict() for a in aux}}

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import torch
 
-from ..data.spelling import MIN_COUNT, write_lexicon
+from ..data.spelling import LexiconError, frequent_words, write_lexicon
 from ..model.checkpoint import drop_records_after, save_checkpoint
 from ..model.model import TargetDependentUniter
 from ..model.tokenizer import InstructionTokenizer
@@ -28,9 +28,13 @@ class Run:
     """The run folder: metrics log, JSON files and checkpoints; on other ranks, nothing."""
 
     def __init__(self, out: Path, rank: int, words: Counter | None = None, source: str = ""):
-        """`words`: the training instructions' word counts, for each checkpoint's lexicon."""
-        self.out, self.rank = out, rank
-        self.words, self.source = words, source
+        """`words`: the training instructions' word counts, for each checkpoint's lexicon
+        (none where no word is frequent enough to trust)."""
+        self.out, self.rank, self.source = out, rank, source
+        try:
+            self.lexicon = frequent_words(words, source) if words else None
+        except LexiconError:
+            self.lexicon = None
         if rank == 0:
             out.mkdir(parents=True, exist_ok=True)
 
@@ -54,8 +58,8 @@ class Run:
         if self.rank != 0:
             return
         folder = save_checkpoint(self.out / name, model, tokenizer, extra=extra)
-        if self.words and max(self.words.values()) >= MIN_COUNT:   # else too few to trust
-            write_lexicon(folder, self.words, self.source)
+        if self.lexicon:
+            write_lexicon(folder, self.lexicon, self.source)
         if state is not None:
             tmp = folder / (STATE_FILE + ".tmp")
             torch.save(state, tmp)

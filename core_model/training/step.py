@@ -7,8 +7,8 @@ import torch.distributed as dist
 
 from ..data.dataset import MLUFIDataset, training_order
 from ..model.model import Batch, ModelOutput, TargetDependentUniter
+from .aux import AuxLoss
 from .listwise import balanced_pair_loss, listwise_loss
-from .place_aux import PlaceHeads
 from .train_config import TrainConfig
 
 
@@ -50,31 +50,31 @@ class Batches:
 
 def train_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: Batch, lr: float,
                cfg: TrainConfig, amp: torch.autocast,
-               place: tuple[PlaceHeads, torch.Tensor] | None = None, world: int = 1
+               aux: list[tuple[AuxLoss, torch.Tensor]] = (), world: int = 1
                ) -> tuple[ModelOutput, torch.Tensor, torch.Tensor]:
     """One optimizer step as `tdu train` takes it (bench/bench_train.py times this function):
-    (the model's output, the place loss or 0, the gradient norm before clipping). `place`: the
-    place heads and the batch's [B, 2] labels; `model` may be DDP-wrapped."""
+    (the model's output, [len(aux)] auxiliary losses, the gradient norm before clipping).
+    `aux`: each auxiliary loss with the batch's labels; `model` may be DDP-wrapped."""
     for group in optimizer.param_groups:
         group["lr"] = lr * group.get("lr_scale", 1.0)
-    place_loss = torch.zeros(())
     with amp:
-        out = model(batch, output_hidden=place is not None)
+        out = model(batch, output_hidden=bool(aux))
         loss = out.loss
         if batch.groups is not None:
             loss = (balanced_pair_loss(out.logits, batch.labels)
                     + cfg.listwise * listwise_loss(out.logits, batch.groups, batch.labels))
-        if place is not None:
-            heads, labels = place
-            place_loss = heads.loss(out.hidden[:, batch.layout.target], labels[:, 0],
-                                    labels[:, 1])
-            loss = loss + cfg.place_aux * place_loss
+        aux_values = [a.heads.loss(out.hidden[:, batch.layout.target], labels)
+                      for a, labels in aux]
+        for (a, _), value in zip(aux, aux_values, strict=True):
+            loss = loss + a.weight * value
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
-    if place is not None and world > 1:  # outside DDP: average their gradients here
-        for p in place[0].parameters():
-            dist.all_reduce(p.grad)
-            p.grad /= world
+    if world > 1:  # the heads are outside DDP: average their gradients here
+        for a, _ in aux:
+            for p in a.heads.parameters():
+                dist.all_reduce(p.grad)
+                p.grad /= world
     grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
     optimizer.step()
-    return out, place_loss.detach(), grad_norm
+    values = torch.stack([v.detach() for v in aux_values]) if aux else torch.zeros(0)
+    return out, values, grad_norm

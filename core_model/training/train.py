@@ -2,8 +2,8 @@
 
 `train` is the recipe, read top to bottom; its steps live beside it: the settings
 (train_config.py), where the weights start (start.py), the optimizer and schedule
-(optimizer.py), one step and the batch order (step.py), the auxiliary place loss
-(place_aux.py), evaluate and select (selection.py), the run folder (run_folder.py) and what a
+(optimizer.py), one step and the batch order (step.py), the auxiliary place and relation
+losses (aux.py), evaluate and select (selection.py), the run folder (run_folder.py) and what a
 resumed run reads back (resume.py).
 """
 
@@ -19,16 +19,16 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from ..data.dataset import MLUFIDataset
-from ..data.spelling import count_words
+from ..data.spelling import instruction_words
 from ..model.backbone import VisionBackbone, open_backbone, with_backbone
 from ..model.checkpoint import LATEST_DIR
 from ..model.config import ModelConfig
 from ..model.model import TargetDependentUniter
 from ..model.tokenizer import InstructionTokenizer
 from ..runtime.precision import autocast, dtype_label, resolve_dtype
+from .aux import AuxLoss, aux_losses
 from .distributed import distributed, mean_over_ranks, ranks_max_difference
 from .optimizer import learning_rate, make_optimizer
-from .place_aux import PlaceHeads, add_place_heads
 from .resume import Progress, restored, resumed, trainer_state
 from .run_folder import STATE_FILE, Run
 from .selection import evaluate_and_select
@@ -62,13 +62,10 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
     datasets = open_splits(data, model, model_config, tokenizer, cfg, backbone,
                            progress and rank == 0)
     optimizer = make_optimizer(model, cfg)
-    place = (add_place_heads(optimizer, datasets["train"], model_config.hidden_size, cfg.seed)
-             if cfg.place_aux > 0 else None)
-    place_heads = place[0] if place else None
-    loop = restored(state, optimizer, place_heads, started) if state else Progress(started)
+    aux = aux_losses(optimizer, datasets["train"], model_config.hidden_size, cfg)
+    loop = restored(state, optimizer, aux, started) if state else Progress(started)
     ddp = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
-    run = Run(out, rank, count_words(t for r in datasets["train"].records.values()
-                                     for o in r.objects for t in o.instructions),
+    run = Run(out, rank, instruction_words(datasets["train"].records.values()),
               f"{data} train")
     if resume:
         run.drop_records_after(loop.step)
@@ -87,10 +84,10 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
     train_mode(model, cfg.freeze_region_encoder)
     loop.window.restart()
     while loop.step < last:
-        grad_norm = one_step(ddp, optimizer, batches, loop, cfg, amp, place, world)
+        grad_norm = one_step(ddp, optimizer, batches, loop, cfg, amp, aux, world)
         bar.update(1)
         if loop.step % cfg.log_every == 0 or loop.step == cfg.steps:
-            log_window(run, bar, loop, cfg, grad_norm, place is not None)
+            log_window(run, bar, loop, cfg, grad_norm, [a.name for a in aux])
         evaluate_now = loop.step % cfg.eval_every == 0 or loop.step == cfg.steps
         if evaluate_now or loop.step == last:
             if evaluate_now and rank == 0:
@@ -98,7 +95,7 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
                                                 loop.best, extra)
                 train_mode(model, cfg.freeze_region_encoder)
             run.save(LATEST_DIR, model, tokenizer, extra={**extra, "step": loop.step},
-                     state=trainer_state(optimizer, loop, cfg, place_heads))
+                     state=trainer_state(optimizer, loop, cfg, aux))
             if world > 1:
                 dist.barrier()
             loop.window.restart()
@@ -163,27 +160,29 @@ def open_splits(data: str | Path, model: TargetDependentUniter, model_config: Mo
 
 def one_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batches: Batches,
              loop: Progress, cfg: TrainConfig, amp: torch.autocast,
-             place: tuple[PlaceHeads, np.ndarray] | None, world: int) -> torch.Tensor:
+             aux: list[AuxLoss], world: int) -> torch.Tensor:
     """Take step loop.step on this rank's shard and add the global batch's loss, accuracy and
-    place loss to the log window; returns the gradient norm before clipping."""
+    auxiliary losses to the log window; returns the gradient norm before clipping."""
     shard = batches.shard(loop.step)
     batch = batches.dataset.collate(shard)
-    labels = (place[0], torch.from_numpy(place[1][shard])) if place is not None else None
-    out, place_loss, grad_norm = train_step(model, optimizer, batch,
+    labels = [(a, torch.from_numpy(a.labels[shard])) for a in aux]
+    out, aux_values, grad_norm = train_step(model, optimizer, batch,
                                             learning_rate(loop.step, cfg), cfg, amp, labels,
                                             world)
     loop.step += 1
-    stats = torch.stack([out.loss.detach().float(),
-                         (out.logits.argmax(-1) == batch.labels).float().mean(), place_loss])
-    loss, accuracy, place_value = mean_over_ranks(stats, world).tolist()
-    loop.window.add((loss, accuracy, len(shard) * world, place_value))
+    stats = torch.cat([torch.stack([out.loss.detach().float(),
+                                    (out.logits.argmax(-1) == batch.labels).float().mean()]),
+                       aux_values.float()])
+    loss, accuracy, *aux_means = mean_over_ranks(stats, world).tolist()
+    loop.window.add((loss, accuracy, len(shard) * world, *aux_means))
     return grad_norm
 
 
 def log_window(run: Run, bar: tqdm, loop: Progress, cfg: TrainConfig, grad_norm: torch.Tensor,
-               place: bool) -> None:
+               aux_names: list[str]) -> None:
     """The metrics line of the steps since the last one, also shown on the progress bar."""
-    record = loop.window.close(loop.step, learning_rate(loop.step - 1, cfg), grad_norm, place)
+    record = loop.window.close(loop.step, learning_rate(loop.step - 1, cfg), grad_norm,
+                               aux_names)
     bar.set_postfix(loss=f"{record['loss']:.4f}", acc=f"{record['accuracy']:.3f}",
                     samples_s=f"{record['samples_per_s']:.0f}")
     run.log(record)

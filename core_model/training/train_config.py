@@ -76,6 +76,10 @@ class TrainConfig:
                                "the place the instruction names and the place the candidate "
                                "lies in; teaches box words the match loss alone does not "
                                "(generated data; default 0)")
+    relation_aux: float = setting(0.0, "weight of an auxiliary loss naming, from the target "
+                                  "token, the relation the instruction names and whether the "
+                                  "candidate stands in each (left of its anchor, the leftmost "
+                                  "of its look-alikes, ...); generated data; default 0")
     geometry_lr_scale: float = setting(1.0, "learning-rate multiplier for the geometry bias "
                                        "(--set geometry_bias=true), which starts at zero when "
                                        "grown on an --init without it")

@@ -19,6 +19,7 @@ from .sprites import object_sprite
 from .tabletop import _pick, choose_objects
 from .world import SceneObject, SynthScene, settle
 
+NEAR_SHARE = 0.04     # "next to" distance, as a share of the width
 WIDTH, HEIGHT = 640, 480
 SCALE = 0.85
 THIN = tuple(k for k in KINDS if CATALOG[k].thin)
@@ -211,7 +212,7 @@ def render(rng: np.random.Generator) -> SynthScene:
         obj.dest = str(rng.choice([p for p in places if p != obj.place]))
     image = texture.camera(rng, stage.image, warmth=rng.uniform(-0.02, 0.04),
                            noise=rng.uniform(0.8, 1.6))
-    return SynthScene("room", image, objects, places, near=0.04 * WIDTH)
+    return SynthScene("room", image, objects, places, near=NEAR_SHARE * WIDTH)
 
 
 def _free_x(rng: np.random.Generator, s: Surface, w: float, taken: list[tuple[float, float]],

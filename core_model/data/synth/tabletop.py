@@ -22,6 +22,7 @@ from .draw import paint_rects, poly_mask, rounded_rect
 from .sprites import Painter, Sprite, object_sprite
 from .world import SceneObject, SynthScene, settle
 
+NEAR_SHARE = 0.035     # "next to" distance, as a share of the width
 WIDTH, HEIGHT = 640, 512
 BOXES = ("tl", "tr", "bl", "br")
 PLASTIC = np.array([200, 206, 212], np.float32)
@@ -239,7 +240,7 @@ def render(rng: np.random.Generator) -> SynthScene:
         obj.dest = str(rng.choice([b for b in BOXES if b != obj.place]))
     image = texture.camera(rng, stage.image, warmth=rng.uniform(0.02, 0.08),
                            noise=rng.uniform(1.2, 2.4))
-    return SynthScene("tabletop", image, objects, BOXES, near=0.035 * WIDTH)
+    return SynthScene("tabletop", image, objects, BOXES, near=NEAR_SHARE * WIDTH)
 
 
 def _find_spot(rng: np.random.Generator, stage: Stage, sprite, b: Bin, want: str | None,

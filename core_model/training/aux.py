@@ -1,0 +1,42 @@
+"""Training-only auxiliary heads beside the match loss: the places an instruction and a
+candidate are in (place_aux.py) and the relations between them (relation_aux.py)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..data.dataset import MLUFIDataset
+from .place_aux import place_heads_for
+from .relation_aux import relation_heads_for
+from .train_config import TrainConfig
+
+
+@dataclass
+class AuxLoss:
+    name: str                 # logged as {name}_loss, saved as {name}_heads in trainer_state.pt
+    heads: torch.nn.Module    # .loss(target_state, labels) -> a scalar
+    labels: np.ndarray        # [N, C] per train sample
+    weight: float
+
+
+def aux_losses(optimizer: torch.optim.Optimizer, train_set: MLUFIDataset, hidden_size: int,
+               cfg: TrainConfig) -> list[AuxLoss]:
+    """The heads cfg asks for (--place-aux, --relation-aux), each drawn under its own seed
+    apart from the run's random stream (so the run's dropout draws are those of a run without
+    them) and trained by `optimizer` without weight decay."""
+    wanted = [("place", cfg.place_aux, place_heads_for),
+              ("relation", cfg.relation_aux, relation_heads_for)]
+    out = []
+    for k, (name, weight, build) in enumerate(wanted):
+        if weight <= 0:
+            continue
+        with torch.random.fork_rng():
+            torch.manual_seed(cfg.seed + k)
+            heads, labels = build(train_set, hidden_size)
+        optimizer.add_param_group({"params": list(heads.parameters()), "weight_decay": 0.0,
+                                   "lr_scale": 1.0})
+        out.append(AuxLoss(name, heads, labels, weight))
+    return out
