@@ -7,8 +7,9 @@ Takes the listwise training groups of a generated split (the target and its look
 the candidates), keeps the samples with a relation label (`relation_labels` in
 core_model/training/relation_aux.py), computes the frozen model's last-layer state of the
 target token for each, fits two linear probes on train samples and prints, on validation ones,
-how often the named relation is read right and, per relation, the balanced accuracy of "the
-candidate stands in it" (0.5: not there). A model that cannot carry both cannot match them.
+how often the named relation is read right and, per relation, the ROC AUC of "the candidate
+stands in it" (0.5: not there; threshold-free, as most relations hold for few candidates). A model
+that cannot carry both cannot match them.
 """
 
 from __future__ import annotations
@@ -78,14 +79,23 @@ def main() -> None:
         majority = torch.bincount(test_y[:, 0]).max() / len(test_y)
         print(f"named relation read right: {100 * read:.1f} % (the commonest class: "
               f"{100 * majority:.1f} %)")
-        stands = own(test_x) > 0
-        print("| relation | samples | share true | balanced accuracy |\n|---|---|---|---|")
+        scores = own(test_x)
+        print("| relation | samples | share true | AUC |\n|---|---|---|---|")
         for r, name in enumerate(RELATIONS):
             known = test_y[:, 1 + r] >= 0
-            truth, guess = test_y[known, 1 + r].bool(), stands[known, r]
-            balanced = 0.5 * (guess[truth].float().mean() + (~guess[~truth]).float().mean())
+            truth = test_y[known, 1 + r].bool()
             print(f"| {name} | {int(known.sum())} | {truth.float().mean():.2f} | "
-                  f"{balanced:.3f} |")
+                  f"{auc(scores[known, r], truth):.3f} |")
+
+
+def auc(scores: torch.Tensor, truth: torch.Tensor) -> float:
+    """The chance that a random true sample scores above a random false one."""
+    ranks = torch.empty(len(scores))
+    ranks[scores.argsort()] = torch.arange(1, len(scores) + 1, dtype=torch.float32)
+    positives, negatives = int(truth.sum()), int((~truth).sum())
+    if not positives or not negatives:
+        return float("nan")
+    return float((ranks[truth].sum() - positives * (positives + 1) / 2) / (positives * negatives))
 
 
 if __name__ == "__main__":
