@@ -275,22 +275,31 @@ class MLUFIDataset(torch.utils.data.Dataset):
         unknown (data without instruction info, a background region, a place outside
         `places`)."""
         index = {p: k for k, p in enumerate(places)}
-        owners = {name: region_owners(self.records[name], r.boxes)
-                  for name, r in self.regions.items()}
-        position = {name: {o.index: k for k, o in enumerate(self.records[name].objects)}
-                    for name in self.regions}  # object id -> its place in record.objects
         named, own = np.full(len(self), -1), np.full(len(self), -1)
-        for i, s in enumerate(self.samples):
+        for i, (s, owner) in enumerate(zip(self.samples, self.candidate_objects(), strict=True)):
             if "location" in s.info:
                 where = s.info["location"] or {}
                 named[i] = (index.get(where.get("value"), -1) if where.get("type") == "place"
                             else len(places))
-            objects = self.records[s.image_file].objects
-            owner = (position[s.image_file][s.object_index] if s.label
-                     else int(owners[s.image_file][s.cand_idx]))
             if owner >= 0:
-                own[i] = index.get(object_place(objects[owner].extra), -1)
+                own[i] = index.get(object_place(
+                    self.records[s.image_file].objects[owner].extra), -1)
         return named, own
+
+    def object_positions(self, image_file: str) -> dict[int, int]:
+        """An object's index in its jsonl line (what samples and instruction info name) -> its
+        place in the record's `objects`."""
+        return {o.index: k for k, o in enumerate(self.records[image_file].objects)}
+
+    def candidate_objects(self) -> np.ndarray:
+        """[N] per sample, the place in its record's `objects` of the object its candidate lies
+        on (a positive's target; a negative's region owner), -1 for background and parts."""
+        owners = {name: region_owners(self.records[name], r.boxes)
+                  for name, r in self.regions.items()}
+        positions = {name: self.object_positions(name) for name in self.regions}
+        return np.array([positions[s.image_file][s.object_index] if s.label
+                         else int(owners[s.image_file][s.cand_idx]) for s in self.samples],
+                        dtype=np.int64)
 
     def __len__(self) -> int:
         return len(self.samples)

@@ -8,7 +8,7 @@ import torch.nn.functional as F
 
 from ..data.dataset import DataConfigError, MLUFIDataset
 from ..data.pfnpic import ImageRecord
-from ..data.samples import Sample, region_owners
+from ..data.samples import Sample
 from ..data.synth import room, tabletop
 from ..data.synth.semantics import ANCHORED, EXTREMES, Meaning, relation_truth, resolve
 from ..data.synth.world import SceneObject, SynthScene
@@ -103,18 +103,12 @@ def relation_labels(dataset: MLUFIDataset) -> np.ndarray:
     record objects' attributes and instruction meanings, as only generated data does)."""
     out = np.full((len(dataset), 1 + len(RELATIONS)), -1, np.int64)
     scenes = {name: _scene(dataset.records[name]) for name in dataset.regions}
-    owners = {name: region_owners(dataset.records[name], r.boxes)
-              for name, r in dataset.regions.items()}
-    positions = {name: {o.index: k for k, o in enumerate(dataset.records[name].objects)}
-                 for name in dataset.regions}
-    for i, s in enumerate(dataset.samples):
+    positions = {name: dataset.object_positions(name) for name in dataset.regions}
+    for i, (s, candidate) in enumerate(zip(dataset.samples, dataset.candidate_objects(),
+                                           strict=True)):
         scene = scenes[s.image_file]
-        if scene is None or "mentions" not in s.info:
-            continue
-        position = positions[s.image_file]
-        candidate = (position[s.object_index] if s.label
-                     else int(owners[s.image_file][s.cand_idx]))
-        out[i] = sample_relation_labels(s, scene, candidate, position)
+        if scene is not None and "mentions" in s.info:
+            out[i] = sample_relation_labels(s, scene, int(candidate), positions[s.image_file])
     return out
 
 
