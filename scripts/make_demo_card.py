@@ -90,10 +90,12 @@ def main() -> None:
     lines += init_lines(train_config, previous)
     lines += ["Training" + (", last stage:" if is_training_run(train_config) else ":"), "",
               "```bash",
-              train_config.get("command") or "(command not recorded)", "```", "",
+              train_config.get("command") or "(command not recorded)",
+              *train_config.get("resumed", []), "```", "",
               f"- detector simulation and negative draw seed (`--data-seed`): {seed}",
               f"- samples: {summary['sizes']}",
-              f"- steps: {summary['steps']}, best validation at step {summary['best_step']}",
+              f"- steps: {summary['steps']}, best validation at step {summary['best_step']}"
+              f"{selected_by(summary)}",
               f"- wall time: {summary['wall_seconds'] / 60:.1f} min on this machine "
               f"({chain_wall / 60:.1f} min with pretraining and every "
               f"stage; {platform.machine()}, {os.cpu_count()} cores, the threads as --threads "
@@ -152,12 +154,14 @@ def write_results_section(results: Path, card: Path, train_config: dict, summary
         raise SystemExit(f"{results} needs one {start} ... {end} section")
     section = [start, "",
                f"The shipped model ([{card.name}]({card.name}) has every command, from the data "
-               "to the pretraining):", "", "```bash", train_config.get("command") or "", "```", "",
+               "to the pretraining):", "", "```bash", train_config.get("command") or "",
+               *train_config.get("resumed", []), "```", "",
                f"Last stage {summary['steps']} steps, {summary['wall_seconds'] / 60:.1f} min "
                f"(pretraining and every stage: {chain_wall / 60:.1f} "
                f"min on this machine); best "
                f"validation {100 * summary['validation_accuracy']:.2f} % at step "
-               f"{summary['best_step']}, test {100 * summary['test_accuracy']:.2f} % there "
+               f"{summary['best_step']}{selected_by(summary)}, test "
+               f"{100 * summary['test_accuracy']:.2f} % there "
                f"(both domains together: {summary['sizes']['validation']:,} validation and "
                f"{summary['sizes']['test']:,} test samples). Per domain, on the paper-sized test "
                "splits:", "",
@@ -176,6 +180,15 @@ def write_results_section(results: Path, card: Path, train_config: dict, summary
     before, rest = text.split(start)
     results.write_text(before + "\n".join(section) + rest.split(end, 1)[1])
     print(f"wrote the demo section of {results}")
+
+
+def selected_by(summary: dict) -> str:
+    """How the run picked its best step, where not by the paper's per-pair accuracy."""
+    if summary.get("selected_by") != "top1":
+        return ""
+    return (f" (picked by `--select top1`: at that step the best detector region is the "
+            f"target for {100 * summary['validation_top1']:.2f} % of the validation "
+            f"instructions)")
 
 
 @dataclass(frozen=True)

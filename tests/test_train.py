@@ -78,6 +78,41 @@ def test_resume_continues_exactly(toy, tmp_path):
         assert torch.equal(tensor, b.state_dict()[name]), name
 
 
+def test_top1_selection_keeps_the_step_whose_best_box_is_right_most_often(toy, tmp_path):
+    summary = train(toy, tmp_path / "run", micro_config(), recipe(select="top1"),
+                    progress=False)
+    validation = [m for m in read_metrics(tmp_path / "run") if m.get("split") == "validation"]
+    assert [m["step"] for m in validation] == [4, 8]
+    top1 = [m["top1"] for m in validation]
+    assert all(0.0 <= v <= 1.0 for v in top1)
+    best = validation[int(np.argmax(top1))]        # the first of equal figures stays
+    assert summary["selected_by"] == "top1" and summary["best_step"] == best["step"]
+    assert summary["validation_top1"] == best["top1"]
+    assert summary["validation_accuracy"] == best["accuracy"]
+    _, _, meta = load_checkpoint(tmp_path / "run" / "best")
+    assert meta["extra"]["step"] == best["step"]
+
+
+def test_a_resume_may_switch_selection_and_then_judges_its_step_again(toy, tmp_path):
+    cfg = micro_config()
+    train(toy, tmp_path / "run", cfg, recipe(), progress=False, stop_at=4, command="tdu train")
+    summary = train(toy, tmp_path / "run", cfg, recipe(select="top1"), resume=True,
+                    progress=False, command="tdu train --resume --select top1")
+    validation = [m for m in read_metrics(tmp_path / "run") if m.get("split") == "validation"]
+    assert [m["step"] for m in validation] == [4, 4, 8]
+    assert "top1" not in validation[0] and "top1" in validation[1]
+    assert summary["selected_by"] == "top1"
+    assert summary["best_step"] == (8 if validation[2]["top1"] > validation[1]["top1"] else 4)
+    config = json.loads((tmp_path / "run" / "train_config.json").read_text())
+    assert config["command"] == "tdu train"
+    assert config["resumed"] == ["tdu train --resume --select top1"]
+    # resumed without --select, the run goes on selecting as it did
+    again = train(toy, tmp_path / "run", cfg, recipe(steps=12), resume=True, progress=False)
+    assert again["selected_by"] == "top1"
+    assert [m["step"] for m in read_metrics(tmp_path / "run")
+            if m.get("split") == "validation"] == [4, 4, 8, 12]
+
+
 def test_an_existing_run_is_not_overwritten(toy, tmp_path):
     train(toy, tmp_path / "run", micro_config(), recipe(steps=4), progress=False)
     with pytest.raises(FileExistsError, match="--resume"):

@@ -4,7 +4,7 @@ with it. A command adds the flags that are not settings (paths, --config, --dtyp
 
 A field's flag is --field-name (or its `flag`) with the field's default and `help`; a bool
 field is a switch, off by default; `X | None` takes X. A field with `parse` takes text,
-parsed when the config is built.
+parsed when the config is built; one with `choices` takes one of them.
 """
 
 from __future__ import annotations
@@ -33,8 +33,9 @@ def add_flags(parser: argparse.ArgumentParser, config: type) -> None:
         if flag is None:
             continue
         options = {"help": field.metadata["help"]}
-        if "metavar" in field.metadata:
-            options["metavar"] = field.metadata["metavar"]
+        for key in ("metavar", "choices"):
+            if key in field.metadata:
+                options[key] = field.metadata[key]
         if "parse" in field.metadata:
             parser.add_argument(flag, default=None, **options)
         elif hints[field.name] is bool:

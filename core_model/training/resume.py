@@ -74,7 +74,7 @@ def resumed(latest: Path, model_config: ModelConfig, cfg: TrainConfig,
             backbone: VisionBackbone | None
             ) -> tuple[TargetDependentUniter, InstructionTokenizer, TrainConfig, dict]:
     """The model, tokenizer, train config and trainer state saved in `latest`; only --steps
-    may change on resume (settings the run predates read as it ran them)."""
+    and --select may change on resume (settings the run predates read as it ran them)."""
     if not (latest / STATE_FILE).is_file():
         raise CheckpointError(f"nothing to resume: {latest / STATE_FILE} does not exist")
     model, tokenizer, _ = load_checkpoint(latest, backbone=backbone)
@@ -82,7 +82,8 @@ def resumed(latest: Path, model_config: ModelConfig, cfg: TrainConfig,
         raise CheckpointError(f"{latest} was trained with another model config; resume "
                               f"with the same --config")
     state = load_training_state(latest / STATE_FILE)
-    cfg = TrainConfig(**{**PREDATES, **state["train_config"], "steps": cfg.steps})
+    saved = {**PREDATES, **state["train_config"]}
+    cfg = TrainConfig(**{**saved, "steps": cfg.steps, "select": cfg.select or saved.get("select")})
     return model, tokenizer, cfg, state
 
 

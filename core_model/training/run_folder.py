@@ -1,11 +1,13 @@
 """A fine-tuning run's folder, written by rank 0 only:
 
-  train_config.json      the command, model and train configs, data, world size, split sizes
+  train_config.json      the command (and the commands that resumed it), model and train
+                         configs, data, world size, split sizes
   metrics.jsonl          one JSON object per log step and per evaluation
   latest/                checkpoint + trainer_state.pt (optimizer, schedule, data position, RNG)
-  best/                  checkpoint at the best validation accuracy so far
+  best/                  checkpoint at the best validation figure so far (--select)
   (each checkpoint also has lexicon.json: the training words that typos are mended to)
-  summary.json           written at the end: best step, its validation and test accuracy
+  summary.json           written at the end: best step, what picked it, its validation and
+                         test accuracy
 """
 
 from __future__ import annotations
@@ -51,6 +53,15 @@ class Run:
     def write(self, name: str, content: dict) -> None:
         if self.rank == 0:
             (self.out / name).write_text(json.dumps(content, indent=2))
+
+    def note_resume(self, command: str | None) -> None:
+        """train_config.json lists the commands that resumed the run, so that its card can
+        say how it got to its last step."""
+        path = self.out / "train_config.json"
+        if self.rank == 0 and command and path.is_file():
+            config = json.loads(path.read_text())
+            config["resumed"] = [*config.get("resumed", []), command]
+            self.write("train_config.json", config)
 
     def save(self, name: str, model: TargetDependentUniter, tokenizer: InstructionTokenizer,
              extra: dict, state: dict | None = None) -> None:

@@ -6,6 +6,7 @@ The metadata it reads, besides `help`:
   flag     the flag's name when it is not --field-name; None: no flag of its own (the field
            keeps its default, or the command sets it from an explicit flag such as --dtype)
   metavar  as argparse's
+  choices  as argparse's
   parse    text -> value, for a field whose value is not its flag's text (a split's sizes, a
            task mix); applied when the config is built, so an absent flag keeps the default
 """

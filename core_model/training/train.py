@@ -31,7 +31,7 @@ from .distributed import distributed, mean_over_ranks, ranks_max_difference
 from .optimizer import learning_rate, make_optimizer
 from .resume import Progress, restored, resumed, trainer_state
 from .run_folder import STATE_FILE, Run
-from .selection import evaluate_and_select
+from .selection import UNSELECTED, evaluate_and_select, reselect
 from .start import initial_model, uniter_start
 from .step import Batches, set_region_encoder_frozen, train_mode, train_step
 from .train_config import TrainConfig
@@ -69,6 +69,7 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
               f"{data} train")
     if resume:
         run.drop_records_after(loop.step)
+        run.note_resume(command)
     else:
         run.write("train_config.json", {
             "command": command, "model": model_config.to_dict(), "train": asdict(cfg),
@@ -81,6 +82,10 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
                desc="train", dynamic_ncols=True)
     extra = {"train_config": asdict(cfg), "data": str(data)}
     last = min(cfg.steps, stop_at or cfg.steps)
+    if resume and reselect(loop.best, cfg.select) and rank == 0:
+        # the saved best was picked by another figure: the resumed step stands first
+        loop.best = evaluate_and_select(model, tokenizer, datasets, run, loop.step,
+                                        dict(UNSELECTED), extra, cfg.select)
     train_mode(model, cfg.freeze_region_encoder)
     loop.window.restart()
     while loop.step < last:
@@ -92,7 +97,7 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
         if evaluate_now or loop.step == last:
             if evaluate_now and rank == 0:
                 loop.best = evaluate_and_select(model, tokenizer, datasets, run, loop.step,
-                                                loop.best, extra)
+                                                loop.best, extra, cfg.select)
                 train_mode(model, cfg.freeze_region_encoder)
             run.save(LATEST_DIR, model, tokenizer, extra={**extra, "step": loop.step},
                      state=trainer_state(optimizer, loop, cfg, aux))
@@ -193,7 +198,9 @@ def summarize(loop: Progress, datasets: dict[str, MLUFIDataset], world: int,
     """summary.json: the best step's validation and test figures, and how the run went."""
     best = loop.best
     return {"world_size": world, "ranks_max_weight_difference": sync,
-            "best_step": best.get("step"), "validation_accuracy": best.get("accuracy"),
+            "best_step": best.get("step"), "selected_by": best.get("selected_by", "pair"),
+            "validation_accuracy": best.get("accuracy"),
+            **({"validation_top1": best["value"]} if best.get("selected_by") == "top1" else {}),
             "test_accuracy": best.get("test_accuracy"), "test_confusion": best.get("test"),
             "steps": loop.step, "sizes": {k: len(v) for k, v in datasets.items()},
             "wall_seconds": loop.wall_seconds()}

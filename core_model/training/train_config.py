@@ -12,6 +12,8 @@ from ..model.backbone import BACKBONE_HELP
 from .setting import setting
 from .uniter_init import parse_layers
 
+SELECTIONS = ("pair", "top1")
+
 
 def parse_sizes(text: str | None) -> dict[str, int | str | None]:
     """"paper", "all", or train,validation,test counts such as 4000,400,400."""
@@ -83,6 +85,12 @@ class TrainConfig:
     geometry_lr_scale: float = setting(1.0, "learning-rate multiplier for the geometry bias "
                                        "(--set geometry_bias=true), which starts at zero when "
                                        "grown on an --init without it")
+    select: str | None = setting(None, "which validation figure picks OUT/best: pair (the "
+                                 "paper's per-pair accuracy) or top1 (is the best box over each "
+                                 "validation scene's detector regions the target; scores every "
+                                 "scene, so evaluations take longer). Default: pair, or what a "
+                                 "resumed run used; may change on --resume",
+                                 choices=SELECTIONS)
     data_seed: int = setting(0, "seed of the simulated detector and the negative draw")
     features_dir: str | None = setting(None, "folder of per-image .npz region features",
                                        flag="--features")
