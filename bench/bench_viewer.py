@@ -7,6 +7,10 @@ share the CPU; the CPU time of the calling thread does not (with --threads 1 all
 runs on it), so the table gives both.
 
     python bench/bench_viewer.py [--repeats 40] [--regions 20] [--threads 2]
+    python bench/bench_viewer.py --checkpoints core_model/demo_model runs/new/best --rounds 3
+
+With --checkpoints, trained models side by side on the bundled scene, one round of each after
+the other (so load that comes and goes falls on both), instead of the random-weight configs.
 """
 
 from __future__ import annotations
@@ -82,6 +86,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=40)
     ap.add_argument("--regions", type=int, default=20)
     ap.add_argument("--threads", type=int, default=torch.get_num_threads())
+    ap.add_argument("--checkpoints", nargs="+", default=None,
+                    help="trained checkpoints to compare on the bundled scene")
+    ap.add_argument("--rounds", type=int, default=3, help="with --checkpoints")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     texts = instructions(args.repeats)
@@ -100,6 +107,10 @@ def main() -> None:
           "thread CPU, p50 ms |")
     print("|---|---|---|---|---|")
     try:
+        if args.checkpoints:
+            compare_checkpoints(server, args.checkpoints, Scene(boxes=boxes, image=image),
+                                texts, args.rounds)
+            return
         torch.manual_seed(0)
         demo = Scorer(TargetDependentUniter(make_config("demo")), tokenizer)
         scene = Scene(boxes=boxes, image=image)
@@ -130,6 +141,20 @@ def main() -> None:
               f"{os.getloadavg()[0]:.1f}")
     finally:
         server.stop()
+
+
+def compare_checkpoints(server: viser.ViserServer, checkpoints: list[str], scene: Scene,
+                        texts: list[str], rounds: int) -> None:
+    """Each checkpoint's page timed in turn, `rounds` times; pooled per checkpoint."""
+    scorers = {ck: Scorer.from_checkpoint(ck) for ck in checkpoints}
+    pooled = {ck: ([], [], []) for ck in checkpoints}
+    for _ in range(rounds):
+        for ck, scorer in scorers.items():
+            for pool, values in zip(pooled[ck], time_page(server, scorer, scene, texts)[:3],
+                                    strict=True):
+                pool.append(values)
+    for ck, pools in pooled.items():
+        report(ck, *(np.concatenate(p) for p in pools))
 
 
 if __name__ == "__main__":
