@@ -42,6 +42,17 @@ def test_weights_get_the_same_permissions_as_the_other_files(checkpoint):
     assert modes["model.safetensors"] == modes["config.json"], modes
 
 
+def test_new_weights_drop_the_evaluations_of_the_old_ones(checkpoint, tiny_model, tokenizer):
+    """A run's best/ is overwritten when a later step wins; what `tdu eval` wrote beside the
+    earlier step must not pass for the new one's."""
+    for name in ("predictions-validation.jsonl", "top1-test.jsonl"):
+        (checkpoint / name).write_text("{}\n")
+    (checkpoint / "notes.txt").write_text("mine")
+    save_checkpoint(checkpoint, tiny_model, tokenizer)
+    assert sorted(p.name for p in checkpoint.iterdir()) == [
+        "config.json", "model.safetensors", "notes.txt", "tokenizer"]
+
+
 def test_missing_folder_and_files(tmp_path, checkpoint):
     with pytest.raises(CheckpointError, match="not a folder"):
         load_checkpoint(tmp_path / "nowhere")

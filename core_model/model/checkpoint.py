@@ -39,10 +39,14 @@ class CheckpointError(RuntimeError):
 def save_checkpoint(folder: str | Path, model: TargetDependentUniter,
                     tokenizer: InstructionTokenizer, extra: dict[str, Any] | None = None,
                     dtype: torch.dtype | None = None) -> Path:
-    """Write a checkpoint; `dtype` (e.g. float16) shrinks a shipped model, None keeps it exact."""
+    """Write a checkpoint; `dtype` (e.g. float16) shrinks a shipped model, None keeps it exact.
+    Over an older checkpoint, the files `tdu eval` wrote beside it go: they describe the weights
+    being replaced."""
     from safetensors.torch import save_file
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    for stale in [*folder.glob("predictions-*.jsonl"), *folder.glob("top1-*.jsonl")]:
+        stale.unlink()
     state = {k: (v.to(dtype) if dtype is not None and v.is_floating_point() else v)
              .detach().contiguous().cpu() for k, v in model.state_dict().items()}
     tmp = folder / (WEIGHTS + ".tmp")
