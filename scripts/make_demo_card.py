@@ -88,7 +88,8 @@ def main() -> None:
                               for line in data_commands(Path(folder)))])
     lines += ["```", ""]
     lines += init_lines(train_config, previous)
-    lines += ["Training" + (", last stage:" if is_training_run(train_config) else ":"), "",
+    lines += ["Training" + (", last stage:" if is_training_run(train_config) or previous
+                            else ":"), "",
               "```bash",
               train_config.get("command") or "(command not recorded)",
               *train_config.get("resumed", []), "```", "",
@@ -251,9 +252,11 @@ def shipped_before(card: str) -> ShippedBefore:
     minutes = re.search(r"\(([\d.]+) min with pretraining and every stage", card)
     if minutes is None:
         raise SystemExit("the current card gives no total wall time to carry over")
-    stages = stages.strip().replace(
-        "Training, last stage:", "Training, the stage that made the model shipped before (then in "
-        "`core_model/demo_model/`, the next command's --init):")
+    # each stage that started from the bundled model was itself shipped (cards before the
+    # "last stage" label called such a stage just "Training:")
+    stages = re.sub(r"^Training(, last stage)?:$", "Training, the stage that made the model "
+                    "shipped before (then in `core_model/demo_model/`, the next command's "
+                    "--init):", stages.strip(), flags=re.M)
     return ShippedBefore([line for line in data_block.strip().splitlines() if line],
                          stages.splitlines() + [""], float(minutes.group(1)) * 60)
 
