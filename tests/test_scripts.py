@@ -98,6 +98,16 @@ def test_probe_region_encoder_reads_kind_and_colour_off_the_features(data, tmp_p
     assert all(0 <= v <= 100 for v in clean + through), out
 
 
+def test_spelling_restoration_counts_the_typod_instructions_given_back(data, tmp_path):
+    out = script("spelling_restoration.py", "--checkpoint", BUNDLED_DEMO, "--data", data,
+                 "--split", "train", "--seeds", "0", "1", cwd=tmp_path)
+    counts = re.findall(r"^seed (\d): (\d+) of (\d+) instructions given back exactly", out, re.M)
+    assert [c[0] for c in counts] == ["0", "1"], out
+    # two images' instructions, each given a typo; most come back, never all (some typos
+    # make another word)
+    assert all(0 < int(back) < int(n) and int(n) >= 20 for _, back, n in counts), out
+
+
 @pytest.mark.slow
 def test_probe_place_words_finds_the_demo_model_reads_the_box_words(data, tmp_path):
     out = script("probe_place_words.py", "--checkpoint", BUNDLED_DEMO, "--data", data,

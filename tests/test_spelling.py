@@ -39,6 +39,19 @@ def test_typos_become_the_trained_word_they_are_nearest(fix):
     assert fix.word("bax") == "box"        # one edit from box (90) and from bag (40): box wins
 
 
+def test_among_equally_near_words_the_one_that_keeps_the_typed_letters_wins(fix):
+    # "btom" is two edits from "bottom" and from the commoner "box"; only "bottom" holds all of
+    # its letters in order
+    assert fix.word("btom") == "bottom"
+    assert fix.word("bote") == "bottle"    # two from "bottle" and "box" alike
+
+
+def test_among_equally_near_words_the_same_first_letter_wins(tokenizer):
+    fix = SpellingFix({"cat": 10, "mat": 90}, tokenizer.whole_words())
+    assert fix.word("cmat") == "cat"       # one edit from either; frequency alone says "mat"
+    assert fix.word("xmat") == "mat"
+
+
 def test_real_words_and_far_typos_stay_as_written(fix):
     # whole words of the vocabulary that training never used are meant: synonyms pass
     for text in ("fetch the crimson flask on the tray", "grab the red bottle"):

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rapidfuzz import process
-from rapidfuzz.distance import OSA
+from rapidfuzz.distance import OSA, LCSseq
 
 LEXICON_FILE = "lexicon.json"
 MIN_COUNT = 20          # rarer training words are mostly the generator's own planted typos
@@ -86,7 +86,9 @@ class SpellingFix:
 
     def word(self, word: str) -> str:
         """The trained word meant by `word`, in its capitalisation; `word` when it is known or
-        nothing is near enough. Ties go to the word training saw most often."""
+        nothing is near enough. Among the nearest, a word with the same first letter wins, then
+        the one that keeps most of `word`'s letters in order (a typo mostly drops, adds or swaps
+        a letter: "btom" is "bottom", not "box"), then the one training saw most often."""
         lower = word.lower()
         if lower in self.known:
             return word
@@ -95,7 +97,9 @@ class SpellingFix:
                                limit=None)
         if not near:
             return word
-        best = min(near, key=lambda m: (m[1], -self.words[m[0]], m[0]))[0]
+        best = min(near, key=lambda m: (m[1], m[0][0] != lower[0],
+                                        -LCSseq.similarity(lower, m[0]), -self.words[m[0]],
+                                        m[0]))[0]
         return best.capitalize() if word[0].isupper() else best
 
     def correct(self, text: str) -> tuple[str, list[Correction]]:
