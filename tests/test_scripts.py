@@ -108,6 +108,21 @@ def test_spelling_restoration_counts_the_typod_instructions_given_back(data, tmp
     assert all(0 < int(back) < int(n) and int(n) >= 20 for _, back, n in counts), out
 
 
+def test_top1_failures_sorts_every_wrong_best_box(tiny_run, data, tmp_path):
+    top1 = tmp_path / "top1.jsonl"
+    run(sys.executable, "-m", "core_model.cli", "eval", "--checkpoint", tiny_run, "--data", data,
+        "--split", "test", "--size", "all", "--no-boxes", "--top1-out", top1, cwd=tmp_path)
+    scenes = [json.loads(line) for line in top1.read_text().splitlines()]
+    out = script("top1_failures.py", "--top1", top1, "--data", data, cwd=tmp_path)
+    groups = re.findall(r"^(no context needed|needs context): (\d+) instructions, (\d+) wrong:"
+                        r"(.*)$", out, re.M)
+    assert [g[0] for g in groups] == ["no context needed", "needs context"], out
+    assert sum(int(g[1]) for g in groups) == len(scenes)
+    assert sum(int(g[2]) for g in groups) == sum(not s["detector"]["right"] for s in scenes)
+    for _, _, wrong, reasons in groups:      # every failure has one reason
+        assert sum(int(n) for n in re.findall(r" (\d+)(?:,|$)", reasons)) == int(wrong), out
+
+
 @pytest.mark.slow
 def test_probe_place_words_finds_the_demo_model_reads_the_box_words(data, tmp_path):
     out = script("probe_place_words.py", "--checkpoint", BUNDLED_DEMO, "--data", data,
