@@ -25,8 +25,9 @@ WHY = ("no region of the target", "overlaps the target", "no object", "look-alik
        "same kind", "same colour", "other")
 
 
-def why_wrong(scene: ReferringScene, record, regions) -> str:
-    """What the wrong best region of `scene` is, one of WHY."""
+def why_wrong(scene: ReferringScene, record, regions, owners) -> str:
+    """What the wrong best region of `scene` is, one of WHY (`owners`: `region_owners` of
+    the regions)."""
     target = next(o for o in record.objects if o.index == scene.object_index)
     best = scene.detector.best[0]
     overlap = iou_matrix(regions, target.box_xyxy[None])[:, 0]
@@ -34,7 +35,7 @@ def why_wrong(scene: ReferringScene, record, regions) -> str:
         return WHY[0]
     if overlap[best] > 0.1:
         return WHY[1]
-    owner = region_owners(record, regions)[best]
+    owner = owners[best]
     if owner < 0:
         return WHY[2]
     picked = record.objects[owner]
@@ -53,11 +54,12 @@ def main() -> None:
     args = p.parse_args()
     records = {r.image_file: r for r in read_split(args.data, args.split).records}
     regions = {name: detect_regions(r, args.data_seed)[0] for name, r in records.items()}
-    scenes = read_scenes(args.top1)
+    owners = {name: region_owners(records[name], boxes) for name, boxes in regions.items()}
     why: dict[str, Counter] = {"no context needed": Counter(), "needs context": Counter()}
-    kinds, wrong, anchor = Counter(), Counter(), Counter()
-    for s in scenes:
+    instructions, kinds, wrong, anchor = Counter(), Counter(), Counter(), Counter()
+    for s in read_scenes(args.top1):
         group = "needs context" if s.info.get("needs_context") else "no context needed"
+        instructions[group] += 1
         relation = s.info.get("relation")
         kind = relation["type"] if relation else "location" if s.info.get("location") else None
         if group == "needs context" and kind:
@@ -65,17 +67,15 @@ def main() -> None:
         if s.detector.right:
             continue
         record = records[s.image_file]
-        why[group][why_wrong(s, record, regions[s.image_file])] += 1
+        why[group][why_wrong(s, record, regions[s.image_file], owners[s.image_file])] += 1
         if group == "needs context" and kind:
             wrong[kind] += 1
-            owner = region_owners(record, regions[s.image_file])[s.detector.best[0]]
+            owner = owners[s.image_file][s.detector.best[0]]
             if relation and owner >= 0 and \
                     record.objects[owner].index in relation.get("anchors", []):
                 anchor[kind] += 1
     for group, counts in why.items():
-        n = sum(1 for s in scenes if ("needs context" if s.info.get("needs_context")
-                                      else "no context needed") == group)
-        print(f"{group}: {n} instructions, {sum(counts.values())} wrong: "
+        print(f"{group}: {instructions[group]} instructions, {sum(counts.values())} wrong: "
               + ", ".join(f"{k} {counts[k]}" for k in WHY if counts[k]))
     print("\n| needs context, by kind | n | top-1 [%] | wrong | the anchor picked |")
     print("|---|---|---|---|---|")

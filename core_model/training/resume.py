@@ -20,6 +20,7 @@ from ..model.model import TargetDependentUniter
 from ..model.tokenizer import InstructionTokenizer
 from .aux import AuxLoss
 from .run_folder import STATE_FILE
+from .selection import UNSELECTED
 from .train_config import TrainConfig
 
 # What a saved run used for the settings it predates, where today's default differs.
@@ -62,7 +63,7 @@ class Progress:
 
     started: float                     # time.time() at this session's start
     step: int = 0
-    best: dict = field(default_factory=lambda: {"accuracy": -1.0})
+    best: dict = field(default_factory=lambda: dict(UNSELECTED))
     window: LogWindow = field(default_factory=LogWindow)
     earlier_seconds: float = 0.0
 
