@@ -1,5 +1,6 @@
-"""Training-only auxiliary heads beside the match loss: the places an instruction and a
-candidate are in (place_aux.py) and the relations between them (relation_aux.py)."""
+"""Training-only auxiliary losses beside the match loss: heads naming the places an instruction
+and a candidate are in (place_aux.py) and the relations between them (relation_aux.py), and
+attention pulled onto what a relation compares (attention_aux.py)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import numpy as np
 import torch
 
 from ..data.dataset import MLUFIDataset
+from .attention_aux import attention_supervision_for
 from .place_aux import place_heads_for
 from .relation_aux import relation_heads_for
 from .train_config import TrainConfig
@@ -17,18 +19,19 @@ from .train_config import TrainConfig
 @dataclass
 class AuxLoss:
     name: str                 # logged as {name}_loss, saved as {name}_heads in trainer_state.pt
-    heads: torch.nn.Module    # .loss(target_state, labels) -> a scalar
+    heads: torch.nn.Module    # .loss(what it reads, labels) -> a scalar; .reads: which output
     labels: np.ndarray        # [N, C] per train sample
     weight: float
 
 
 def aux_losses(optimizer: torch.optim.Optimizer, train_set: MLUFIDataset, hidden_size: int,
                cfg: TrainConfig) -> list[AuxLoss]:
-    """The heads cfg asks for (--place-aux, --relation-aux), each drawn under its own seed
-    apart from the run's random stream (so the run's dropout draws are those of a run without
-    them) and trained by `optimizer` without weight decay."""
+    """The losses cfg asks for (--place-aux, --relation-aux, --attention-aux), each drawn under
+    its own seed apart from the run's random stream (so the run's dropout draws are those of a
+    run without them); `optimizer` trains their heads' parameters without weight decay."""
     wanted = [("place", cfg.place_aux, place_heads_for),
-              ("relation", cfg.relation_aux, relation_heads_for)]
+              ("relation", cfg.relation_aux, relation_heads_for),
+              ("attention", cfg.attention_aux, attention_supervision_for)]
     out = []
     for k, (name, weight, build) in enumerate(wanted):
         if weight <= 0:
@@ -36,7 +39,8 @@ def aux_losses(optimizer: torch.optim.Optimizer, train_set: MLUFIDataset, hidden
         with torch.random.fork_rng():
             torch.manual_seed(cfg.seed + k)
             heads, labels = build(train_set, hidden_size)
-        optimizer.add_param_group({"params": list(heads.parameters()), "weight_decay": 0.0,
-                                   "lr_scale": 1.0})
+        if list(heads.parameters()):
+            optimizer.add_param_group({"params": list(heads.parameters()),
+                                       "weight_decay": 0.0, "lr_scale": 1.0})
         out.append(AuxLoss(name, heads, labels, weight))
     return out

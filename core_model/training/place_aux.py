@@ -18,6 +18,8 @@ class PlaceHeads(torch.nn.Module):
     targets it leaves it within 300 steps (docs/experiment-log.md). The heads are not part of the
     checkpoint's model."""
 
+    reads = "target_state"
+
     def __init__(self, hidden_size: int, num_places: int):
         super().__init__()
         self.named = torch.nn.Linear(hidden_size, num_places + 1)  # the last: none named

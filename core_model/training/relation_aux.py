@@ -27,6 +27,8 @@ class RelationHeads(torch.nn.Module):
     (place_aux.py) gets the model out of; every model trained without these heads read
     extremes at chance (docs/experiment-log.md). Not part of the checkpoint's model."""
 
+    reads = "target_state"
+
     def __init__(self, hidden_size: int):
         super().__init__()
         self.named = torch.nn.Linear(hidden_size, len(RELATIONS) + 1)
@@ -47,7 +49,7 @@ class RelationHeads(torch.nn.Module):
         return total
 
 
-def _scene(record: ImageRecord) -> SynthScene | None:
+def record_scene(record: ImageRecord) -> SynthScene | None:
     """The record's objects as the generator's semantics reads them (only their attributes,
     boxes and the scene's "near" distance); None where the data does not record them."""
     domain = record.extra.get("domain")
@@ -102,7 +104,7 @@ def relation_labels(dataset: MLUFIDataset) -> np.ndarray:
     """[N, 1 + R] `sample_relation_labels` of every sample (all -1 where the data does not
     record objects' attributes and instruction meanings, as only generated data does)."""
     out = np.full((len(dataset), 1 + len(RELATIONS)), -1, np.int64)
-    scenes = {name: _scene(dataset.records[name]) for name in dataset.regions}
+    scenes = {name: record_scene(dataset.records[name]) for name in dataset.regions}
     positions = {name: dataset.object_positions(name) for name in dataset.regions}
     for i, (s, candidate) in enumerate(zip(dataset.samples, dataset.candidate_objects(),
                                            strict=True)):

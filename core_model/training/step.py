@@ -6,6 +6,7 @@ import torch
 import torch.distributed as dist
 
 from ..data.dataset import MLUFIDataset, training_order
+from ..model.layout import SequenceLayout
 from ..model.model import Batch, ModelOutput, TargetDependentUniter
 from .aux import AuxLoss
 from .listwise import balanced_pair_loss, listwise_loss
@@ -48,6 +49,14 @@ class Batches:
         return indices[self.rank * size:(self.rank + 1) * size]
 
 
+def aux_input(a: AuxLoss, out: ModelOutput, layout: SequenceLayout) -> torch.Tensor:
+    """What an auxiliary loss reads: the target token's final state [B, H], or its last-layer
+    attention over the context slots [B, heads, N]."""
+    if a.heads.reads == "target_attention":
+        return out.attentions[-1][:, :, layout.target, layout.context]
+    return out.hidden[:, layout.target]
+
+
 def train_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: Batch, lr: float,
                cfg: TrainConfig, amp: torch.autocast,
                aux: list[tuple[AuxLoss, torch.Tensor]] = (), world: int = 1
@@ -58,12 +67,13 @@ def train_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: 
     for group in optimizer.param_groups:
         group["lr"] = lr * group.get("lr_scale", 1.0)
     with amp:
-        out = model(batch, output_hidden=bool(aux))
+        attention = any(a.heads.reads == "target_attention" for a, _ in aux)
+        out = model(batch, output_hidden=bool(aux), output_attentions=attention)
         loss = out.loss
         if batch.groups is not None:
             loss = (balanced_pair_loss(out.logits, batch.labels)
                     + cfg.listwise * listwise_loss(out.logits, batch.groups, batch.labels))
-        aux_values = [a.heads.loss(out.hidden[:, batch.layout.target], labels)
+        aux_values = [a.heads.loss(aux_input(a, out, batch.layout), labels)
                       for a, labels in aux]
         for (a, _), value in zip(aux, aux_values, strict=True):
             loss = loss + a.weight * value

@@ -82,6 +82,10 @@ class TrainConfig:
                                   "token, the relation the instruction names and whether the "
                                   "candidate stands in each (left of its anchor, the leftmost "
                                   "of its look-alikes, ...); generated data; default 0")
+    attention_aux: float = setting(0.0, "weight of an auxiliary loss pulling one head of the "
+                                   "target token's last-layer attention onto the regions of "
+                                   "what its relation compares (the anchor of \"left of the "
+                                   "can\", an extreme's look-alikes); generated data; default 0")
     geometry_lr_scale: float = setting(1.0, "learning-rate multiplier for the geometry bias "
                                        "(--set geometry_bias=true), which starts at zero when "
                                        "grown on an --init without it")

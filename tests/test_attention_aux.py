@@ -1,0 +1,108 @@
+"""The attention loss (--attention-aux): the compared objects are the relation's anchors or an
+extreme's look-alikes, the loss pulls the supervised head onto their regions, and a run trains
+it and resumes exactly."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from core_model import make_config
+from core_model.data.dataset import DataConfigError, MLUFIDataset
+from core_model.data.samples import region_owners
+from core_model.training import attention_aux
+from core_model.training.attention_aux import (
+    AttentionSupervision,
+    attention_labels,
+    compared_objects,
+)
+from core_model.training.relation_aux import record_scene
+from core_model.training.train import train
+
+from .test_relation_aux import MICRO, recipe, sample, small_generated, two_cups_and_a_can
+from .toydata import make_toy_dataset
+
+__all__ = ["small_generated"]   # the module-scoped fixture, shared with the relation tests
+
+
+def test_the_compared_objects_are_the_anchors_or_the_look_alikes_of_an_extreme():
+    scene, position = two_cups_and_a_can(), {k: k for k in range(4)}
+    cups = {"colour": "red", "kind": "cup"}
+    left_of_can = {"mentions": cups, "relation": {"type": "left_of", "anchors": [2]},
+                   "location": None}
+    assert compared_objects(sample(left_of_can), scene, position) == [2]
+    # the same whichever candidate is scored: the instruction names what to compare with
+    assert compared_objects(sample(left_of_can, 0), scene, position) == [2]
+    between = {**left_of_can, "relation": {"type": "between", "anchors": [0, 2]}}
+    assert compared_objects(sample(between), scene, position) == [0, 2]
+    # an anchor the record lost is left out
+    assert compared_objects(sample(between), scene, {0: 0, 1: 1, 3: 3}) == [0]
+    leftmost = {"mentions": cups, "relation": {"type": "leftmost"},
+                "location": {"type": "place", "value": "tl"}}
+    assert compared_objects(sample(leftmost), scene, position) == [0, 1]
+    # the lower right bin holds one red cup: nothing to rank it among
+    lone = {**leftmost, "location": {"type": "place", "value": "br"}}
+    assert compared_objects(sample(lone), scene, position) == []
+    assert compared_objects(sample({"mentions": cups, "relation": None}), scene, position) == []
+    assert compared_objects(sample({**left_of_can, "absent": True}, 0), scene, position) == []
+
+
+def test_the_loss_counts_supervised_rows_and_pulls_the_head_onto_the_compared_regions():
+    loss = AttentionSupervision()
+    scores = torch.zeros(3, 2, 5, requires_grad=True)
+    labels = torch.tensor([[1, 0, 1, 0, 0, 0, 0],   # slot 1 is the anchor; two padding slots
+                           [0, 1, 0, 0, 0, 0, 0],   # not supervised
+                           [1, 0, 0, 1, 1, 0, 0]], dtype=torch.int8)
+    value = loss.loss(scores.softmax(-1), labels)
+    assert value.item() == pytest.approx(-(np.log(1 / 5) + np.log(2 / 5)) / 2)
+    value.backward()
+    grad = scores.grad
+    assert grad[1].abs().sum() == 0                       # the unsupervised row
+    assert grad[:, 1 - attention_aux.SUPERVISED_HEAD].abs().sum() == 0   # the other head is free
+    assert grad[0, attention_aux.SUPERVISED_HEAD, 1] < 0 < grad[0, attention_aux.SUPERVISED_HEAD, 0]   # descent raises it
+    assert (grad[2, attention_aux.SUPERVISED_HEAD, 2:4] < 0).all()
+    assert loss.loss(scores.softmax(-1), torch.zeros(3, 7, dtype=torch.int8)).item() == 0.0
+
+
+def test_labels_mark_the_context_slots_on_the_compared_objects(small_generated, tokenizer):
+    cfg = make_config("demo", **MICRO)
+    data = MLUFIDataset(small_generated, "train", cfg, tokenizer, size=None,
+                        progress=False)
+    labels = attention_labels(data)
+    supervised = np.flatnonzero(labels[:, 0])
+    assert 0 < len(supervised) < len(data)
+    for i in supervised:
+        s = data.samples[i]
+        record = data.records[s.image_file]
+        compared = compared_objects(s, record_scene(record), data.object_positions(s.image_file))
+        owners = region_owners(record, data.regions[s.image_file].boxes)
+        on = np.flatnonzero(labels[i, 1:])
+        assert len(on) and set(owners[data.context_slots[s.image_file][on]]) <= set(compared)
+
+
+def metrics(run):
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_a_run_trains_the_attention_loss_and_resumes_exactly(small_generated, tmp_path):
+    cfg = make_config("demo", **MICRO, dropout=0.1)
+    aux = recipe(relation_aux=1.0, attention_aux=0.5)
+    train(small_generated, tmp_path / "straight", cfg, aux, progress=False)
+    train(small_generated, tmp_path / "resumed", cfg, aux, progress=False, stop_at=3)
+    train(small_generated, tmp_path / "resumed", cfg, aux, resume=True, progress=False)
+    logged = [m for m in metrics(tmp_path / "straight") if "loss" in m]
+    assert all(m["attention_loss"] > 0 for m in logged)
+    strip = [{k: v for k, v in m.items() if k != "samples_per_s"}
+             for m in metrics(tmp_path / "straight")]
+    again = [{k: v for k, v in m.items() if k != "samples_per_s"}
+             for m in metrics(tmp_path / "resumed")]
+    assert strip == again
+
+
+def test_the_attention_loss_needs_data_that_records_relations(tmp_path):
+    toy = make_toy_dataset(tmp_path / "toy", places=True)
+    with pytest.raises(DataConfigError, match="--attention-aux needs data"):
+        train(toy, tmp_path / "run", make_config("demo", **MICRO),
+              recipe(attention_aux=1.0), progress=False)
+    assert not (tmp_path / "run" / "metrics.jsonl").exists()
