@@ -87,6 +87,21 @@ def test_absent_groups_name_a_missing_kind_and_hold_no_positive():
         assert "cup" not in s.instruction and s.instruction.startswith("grab the red ")
 
 
+def test_absent_groups_can_take_the_instructions_own_regions_all_negative():
+    record, regions = lookalike_record()
+    samples = image_groups(record, regions, seed=0, size=4, absent=1.0, absent_regions="group")
+    own: dict[tuple, list[int]] = {}
+    for s in samples:
+        own.setdefault((s.object_index, s.instruction_index), []).append(s.cand_idx)
+    for (obj, k), regions_of in own.items():
+        if k < 0:    # the absent group of instruction -1 - k: its own group's regions
+            assert regions_of == own[(obj, -1 - k)]
+            assert obj in regions_of     # region i lies on object i: the target, now negative
+    assert any(k < 0 for _, k in own)
+    with pytest.raises(ValueError, match="absent_regions"):
+        image_groups(record, regions, absent=1.0, absent_regions="nearby")
+
+
 @pytest.fixture(scope="module")
 def toy(tmp_path_factory):
     return make_toy_dataset(tmp_path_factory.mktemp("toy"))

@@ -167,7 +167,7 @@ class MLUFIDataset(torch.utils.data.Dataset):
                  place_swaps: float = 0.0, backbone: VisionBackbone | None = None,
                  backbone_pixels: bool = False, max_problems_shown: int = 10,
                  groups: int = 0, noise: float = 0.0, absent: float = 0.0,
-                 spelling: SpellingFix | None = None):
+                 absent_regions: str = "random", spelling: SpellingFix | None = None):
         self.root, self.split, self.config, self.seed = Path(root), split, config, seed
         if not 0 < context_fraction <= 1:
             raise ValueError(f"context_fraction must be in (0, 1]; got {context_fraction}")
@@ -206,8 +206,8 @@ class MLUFIDataset(torch.utils.data.Dataset):
         self.group_size = groups
         samples: list[Sample] = []
         for name, record in self.records.items():
-            samples += (image_groups(record, detections[name][0], seed, groups, noise, absent)
-                        if groups else image_samples(record, detections[name][0], seed,
+            samples += (image_groups(record, detections[name][0], seed, groups, noise, absent,
+                                     absent_regions) if groups else image_samples(record, detections[name][0], seed,
                                                      hard_negatives, place_swaps))
         self.samples = subsample_pairs(samples, size, seed, split)
         if not self.samples:

@@ -158,8 +158,12 @@ def scene_contents(record: ImageRecord) -> tuple[set[str], set[str]]:
     return kinds, colours
 
 
+ABSENT_REGIONS = ("random", "group")
+
+
 def image_groups(record: ImageRecord, regions: np.ndarray, seed: int = 0, size: int = 8,
-                 noise: float = 0.0, absent: float = 0.0) -> list[Sample]:
+                 noise: float = 0.0, absent: float = 0.0,
+                 absent_regions: str = "random") -> list[Sample]:
     """Listwise training groups: per (object, instruction) with a positive region, the positive
     and `size` - 1 negatives, up to half of them on look-alikes and objects of the target's kind
     (`lookalike_order`), the rest drawn uniformly; a scene with too few negatives repeats some.
@@ -167,7 +171,12 @@ def image_groups(record: ImageRecord, regions: np.ndarray, seed: int = 0, size: 
 
     noise: the chance that the group's instruction is rewritten by `noisy_instruction`.
     absent: the chance of one more group of `size` negatives under the instruction changed to
-    name a kind or colour the scene does not contain (info["absent"]): no region is meant."""
+    name a kind or colour the scene does not contain (info["absent"]): no region is meant.
+    absent_regions: that group's regions, drawn uniformly ("random") or the instruction's own
+    group ("group": the target and its look-alikes, now all negative, so that the one word
+    changed is all that flips their labels)."""
+    if absent_regions not in ABSENT_REGIONS:
+        raise ValueError(f"absent_regions is one of {ABSENT_REGIONS}; got {absent_regions!r}")
     from .noise import absent_instruction, noisy_instruction
     from .synth.catalog import COLOURS, KIND_NOUNS
     rng = np.random.default_rng(stable_seed(seed, record.image_file, "groups"))
@@ -206,13 +215,14 @@ def image_groups(record: ImageRecord, regions: np.ndarray, seed: int = 0, size: 
             rest = [int(c) for c in negatives if int(c) not in hard] or hard
             fill = rng.choice(rest, size=size - 1 - len(hard),
                               replace=len(rest) < size - 1 - len(hard))
-            add(obj, k, text, info, [(positive, 1)] + [(c, 0) for c in [*hard, *map(int, fill)]],
-                ious, "")
+            group = [positive, *hard, *map(int, fill)]
+            add(obj, k, text, info, [(positive, 1)] + [(c, 0) for c in group[1:]], ious, "")
             if absent > 0 and rng.random() < absent:
                 changed = absent_instruction(instruction, info.get("mentions") or {}, *present,
                                              KIND_NOUNS, tuple(COLOURS), rng)
                 if changed is not None:
-                    members = rng.choice(len(regions), size=size, replace=len(regions) < size)
+                    members = (group if absent_regions == "group" else
+                               rng.choice(len(regions), size=size, replace=len(regions) < size))
                     add(obj, k, changed, {**info, "absent": True},
                         [(int(c), 0) for c in members], ious, "-absent")
     return out

@@ -151,7 +151,7 @@ def open_splits(data: str | Path, model: TargetDependentUniter, model_config: Mo
                                     backbone=backbone, backbone_pixels=cfg.backbone_trainable
                                     and not cfg.freeze_region_encoder,
                                     **(dict(groups=cfg.group_size, noise=cfg.instruction_noise,
-                                            absent=cfg.absent)
+                                            absent=cfg.absent, absent_regions=cfg.absent_regions)
                                        if grouped and split == "train" else {}))
                 for split in SPLITS}
     if cfg.freeze_region_encoder and model_config.region_features == "cnn":

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ..data.samples import ABSENT_REGIONS
 from ..model.backbone import BACKBONE_HELP
 from .setting import setting
 from .uniter_init import parse_layers
@@ -74,6 +75,10 @@ class TrainConfig:
     absent: float = setting(0.0, "with --listwise: chance per training instruction of an "
                             "extra all-negative group, the instruction naming a kind or colour "
                             "the scene lacks")
+    absent_regions: str = setting("random", "with --absent: the extra group's regions drawn "
+                                  "uniformly (random) or the instruction's own group (group: "
+                                  "the target and its look-alikes, now all negative)",
+                                  choices=ABSENT_REGIONS)
     place_aux: float = setting(0.0, "weight of an auxiliary loss naming, from the target token, "
                                "the place the instruction names and the place the candidate "
                                "lies in; teaches box words the match loss alone does not "
