@@ -215,3 +215,13 @@ def test_dataset_mode_screenshots_save_the_page(tmp_path, name, says):
     image = cv2.imread(str(shot))
     assert image.shape == (600, 900, 3)
     assert image.std() > 20
+
+
+def test_probe_synonym_neighbours_ranks_each_synonyms_kind(tmp_path):
+    out = script("probe_synonym_neighbours.py", "--checkpoint", BUNDLED_DEMO, "--layer", "1",
+                 cwd=tmp_path, timeout=300)
+    rows = re.findall(r"^\| (\w+)[^|]*\((\d+)\) \| (.+?) \| (\d+)% \| ([\d.]+) \|$", out, re.M)
+    assert [r[0] for r in rows] == ["training"] * 3 + ["paraphrase"] * 3, out
+    assert all(int(r[1]) >= 10 and 0 <= int(r[3]) <= 100 and float(r[4]) < 20 for r in rows)
+    # the text model's own table puts most training synonyms with their kind ("sack" -> bag)
+    assert int(rows[1][3]) >= 50, out
