@@ -225,3 +225,16 @@ def test_probe_synonym_neighbours_ranks_each_synonyms_kind(tmp_path):
     assert all(int(r[1]) >= 10 and 0 <= int(r[3]) <= 100 and float(r[4]) < 20 for r in rows)
     # the text model's own table puts most training synonyms with their kind ("sack" -> bag)
     assert int(rows[1][3]) >= 50, out
+
+
+def test_probe_attention_mass_gives_each_heads_share_on_the_compared_regions(tiny_run, data,
+                                                                           tmp_path):
+    out = script("probe_attention_mass.py", "--checkpoint", tiny_run, "--data", data,
+                 "--split", "train", cwd=tmp_path)
+    assert re.search(r"^\S+: \d+ samples; the compared regions are [\d.]+% of the context$",
+                     out, re.M), out
+    rows = [(float(a), float(b)) for a, b in
+            re.findall(r"^\| \d \| \d \| ([\d.]+) \| ([\d.]+) \|$", out, re.M)]
+    config = json.loads((tiny_run / "best" / "config.json").read_text())["model"]
+    assert len(rows) == config["num_layers"] * config["num_heads"], out
+    assert all(0 <= on <= every <= 1 for on, every in rows), out
