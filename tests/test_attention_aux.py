@@ -2,8 +2,6 @@
 extreme's look-alikes, the loss pulls the supervised head onto their regions, and a run trains
 it and resumes exactly."""
 
-import json
-
 import numpy as np
 import pytest
 import torch
@@ -20,7 +18,14 @@ from core_model.training.attention_aux import (
 from core_model.training.relation_aux import record_scene
 from core_model.training.train import train
 
-from .test_relation_aux import MICRO, recipe, sample, small_generated, two_cups_and_a_can
+from .test_relation_aux import (
+    MICRO,
+    recipe,
+    sample,
+    small_generated,
+    straight_and_resumed,
+    two_cups_and_a_can,
+)
 from .toydata import make_toy_dataset
 
 __all__ = ["small_generated"]   # the module-scoped fixture, shared with the relation tests
@@ -81,23 +86,12 @@ def test_labels_mark_the_context_slots_on_the_compared_objects(small_generated, 
         assert len(on) and set(owners[data.context_slots[s.image_file][on]]) <= set(compared)
 
 
-def metrics(run):
-    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
-
-
 def test_a_run_trains_the_attention_loss_and_resumes_exactly(small_generated, tmp_path):
-    cfg = make_config("demo", **MICRO, dropout=0.1)
-    aux = recipe(relation_aux=1.0, attention_aux=0.5)
-    train(small_generated, tmp_path / "straight", cfg, aux, progress=False)
-    train(small_generated, tmp_path / "resumed", cfg, aux, progress=False, stop_at=3)
-    train(small_generated, tmp_path / "resumed", cfg, aux, resume=True, progress=False)
-    logged = [m for m in metrics(tmp_path / "straight") if "loss" in m]
+    straight, again = straight_and_resumed(small_generated, tmp_path,
+                                           recipe(relation_aux=1.0, attention_aux=0.5))
+    logged = [m for m in straight if "loss" in m]
     assert all(m["attention_loss"] > 0 for m in logged)
-    strip = [{k: v for k, v in m.items() if k != "samples_per_s"}
-             for m in metrics(tmp_path / "straight")]
-    again = [{k: v for k, v in m.items() if k != "samples_per_s"}
-             for m in metrics(tmp_path / "resumed")]
-    assert strip == again
+    assert straight == again
 
 
 def test_the_attention_loss_needs_data_that_records_relations(tmp_path):

@@ -116,20 +116,24 @@ def metrics(run):
     return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
 
 
+def straight_and_resumed(data, tmp_path, aux: TrainConfig) -> tuple[list[dict], list[dict]]:
+    """The metrics lines (less the timing) of a run taken straight through (tmp_path/straight)
+    and of the same run stopped at step 3 and resumed."""
+    cfg = make_config("demo", **MICRO, dropout=0.1)
+    train(data, tmp_path / "straight", cfg, aux, progress=False)
+    train(data, tmp_path / "resumed", cfg, aux, progress=False, stop_at=3)
+    train(data, tmp_path / "resumed", cfg, aux, resume=True, progress=False)
+    return tuple([{k: v for k, v in m.items() if k != "samples_per_s"}
+                  for m in metrics(tmp_path / name)] for name in ("straight", "resumed"))
+
+
 def test_a_run_trains_the_relation_heads_beside_the_place_heads_and_resumes_exactly(
         small_generated, tmp_path):
-    cfg = make_config("demo", **MICRO, dropout=0.1)
-    aux = recipe(place_aux=0.5, relation_aux=1.0)
-    train(small_generated, tmp_path / "straight", cfg, aux, progress=False)
-    train(small_generated, tmp_path / "resumed", cfg, aux, progress=False, stop_at=3)
-    train(small_generated, tmp_path / "resumed", cfg, aux, resume=True, progress=False)
-    logged = [m for m in metrics(tmp_path / "straight") if "loss" in m]
+    straight, again = straight_and_resumed(small_generated, tmp_path,
+                                           recipe(place_aux=0.5, relation_aux=1.0))
+    logged = [m for m in straight if "loss" in m]
     assert all(m["relation_loss"] > 0 and m["place_loss"] > 0 for m in logged)
-    strip = [{k: v for k, v in m.items() if k != "samples_per_s"}
-             for m in metrics(tmp_path / "straight")]
-    again = [{k: v for k, v in m.items() if k != "samples_per_s"}
-             for m in metrics(tmp_path / "resumed")]
-    assert strip == again
+    assert straight == again
     state = torch.load(tmp_path / "straight" / "latest" / "trainer_state.pt",
                        weights_only=False)
     assert state["relation_heads"]["named.weight"].shape == (len(RELATIONS) + 1,

@@ -206,9 +206,10 @@ class MLUFIDataset(torch.utils.data.Dataset):
         self.group_size = groups
         samples: list[Sample] = []
         for name, record in self.records.items():
-            samples += (image_groups(record, detections[name][0], seed, groups, noise, absent,
-                                     absent_regions) if groups else image_samples(record, detections[name][0], seed,
-                                                     hard_negatives, place_swaps))
+            boxes = detections[name][0]
+            samples += (image_groups(record, boxes, seed, groups, noise, absent, absent_regions)
+                        if groups else image_samples(record, boxes, seed, hard_negatives,
+                                                     place_swaps))
         self.samples = subsample_pairs(samples, size, seed, split)
         if not self.samples:
             raise DataConfigError(f"{root} split {split!r} gives no samples "

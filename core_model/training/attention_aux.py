@@ -50,8 +50,8 @@ class AttentionSupervision(torch.nn.Module):
         known = labels[:, 0] > 0
         if not known.any():
             return attention.new_zeros((), dtype=torch.float32)
-        on = labels[known, 1:1 + attention.shape[-1]].to(attention.dtype)
-        mass = (attention[known, SUPERVISED_HEAD].float() * on.float()).sum(-1)
+        on = labels[known, 1:1 + attention.shape[-1]].float()
+        mass = (attention[known, SUPERVISED_HEAD].float() * on).sum(-1)
         return -torch.log(mass.clamp_min(1e-6)).mean()
 
 
@@ -69,9 +69,8 @@ def attention_labels(dataset: MLUFIDataset) -> np.ndarray:
         scene = scenes[s.image_file]
         if scene is None or "mentions" not in s.info:
             continue
-        compared = compared_objects(s, scene, positions[s.image_file])
-        on = np.isin(owners[s.image_file], compared) if compared else None
-        if on is not None and on.any():
+        on = np.isin(owners[s.image_file], compared_objects(s, scene, positions[s.image_file]))
+        if on.any():
             out[i, 0] = 1
             out[i, 1:1 + len(on)] = on
     return out
