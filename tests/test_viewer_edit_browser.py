@@ -58,6 +58,7 @@ def test_a_drag_draws_a_box_that_is_scored_and_the_proposals_come_back(
     page.get_by_role("button", name="Restore the proposals").click()
     assert wait_for(lambda: "(as proposed)" in tab.edit_panel.status.content)
     np.testing.assert_array_equal(tab.session.loaded.scene.boxes, boxes)
-    assert len(page.get_by_role("button", name=ROW).all()) == n
-    assert re.search(r"\d+ boxes \(as proposed\)", page.content())
+    # The server's state changes before the browser hears of it: wait for the page too.
+    assert wait_for(lambda: len(page.get_by_role("button", name=ROW).all()) == n)
+    assert wait_for(lambda: re.search(r"\d+ boxes \(as proposed\)", page.content()))
     page.context.close()
