@@ -466,6 +466,63 @@ def test_while_typing_the_figures_wait_for_a_pause_and_show_the_last_instruction
     page.close()
 
 
+def test_a_new_tabs_first_rows_go_out_before_the_rest_of_its_page(server, scorer, monkeypatch):
+    """Sent with the rest, the browser laid out every panel before painting a row: the rows,
+    the status and the picture are flushed first, and only later are the other panels built."""
+    import time
+
+    from viewer import app
+    events = []
+    side_panel = app.attention_side_panel
+    monkeypatch.setattr(app, "attention_side_panel",
+                        lambda *a, **k: (events.append(("panels", time.monotonic())),
+                                         side_panel(*a, **k))[1])
+    page = InteractivePage(server.gui, server.scene, scorer,
+                           StartScene(small_scene(), "test scene", ["grab the red can"]),
+                           flush=lambda: events.append(("flush", time.monotonic())),
+                           rest_after=0.3)
+    names = [e for e, _ in events]
+    panels = names.index("panels")
+    assert panels >= 1 and set(names[:panels]) == {"flush"}     # rows, then the picture
+    assert events[panels][1] - events[panels - 1][1] >= 0.3
+    assert len(page.table.rows) == len(small_scene())     # then the page is whole
+    assert page.whatif is not None and page.edit_panel is not None
+    page.close()
+
+
+def test_a_tab_that_closes_while_its_page_is_built_leaves_no_page(monkeypatch):
+    """viser reports the tab's disconnect while its page is still being built (the pause
+    before the rest of the page): the page is closed once built, and not kept."""
+    import threading
+    import time
+    import types
+
+    from viewer.app import PageApp
+    building, closed = threading.Event(), []
+
+    class SlowPage:
+        def __init__(self, client):
+            building.set()
+            time.sleep(0.3)
+
+        def close(self):
+            closed.append(self)
+
+    pages = PageApp(SlowPage, "127.0.0.1", free_port())
+    try:
+        client = types.SimpleNamespace(client_id=7)
+        connect = threading.Thread(target=pages._connect, args=(client,))
+        connect.start()
+        assert building.wait(5)
+        pages._disconnect(client)          # before the page exists
+        connect.join()
+        assert pages.pages == {} and len(closed) == 1
+        pages._connect(types.SimpleNamespace(client_id=8))
+        assert list(pages.pages) == [8] and len(closed) == 1
+    finally:
+        pages.stop()
+
+
 def test_the_ranking_is_sent_before_the_picture_and_the_figures(server, scorer):
     """The browser takes longest over the picture's texture and the figures: the rows and the
     status go out first, in a message flush of their own."""

@@ -32,7 +32,14 @@ from .explain_views import ExplainSession
 from .regions import DEFAULT_EXAMPLES, propose_regions
 from .scheduler import ScoringQueue
 from .state import SAME_OBJECT_IOU, nothing_above
-from .views import CandidateTable, InstructionBox, esc, page_frame, text_html
+from .views import (
+    CandidateTable,
+    InstructionBox,
+    attention_side_panel,
+    controls_column,
+    esc,
+    text_html,
+)
 from .whatif import WhatIf, drop_box, hide_word, other_instruction
 from .whatif_panel import WhatIfPanel
 
@@ -43,6 +50,11 @@ DEBOUNCE_S = 0.08              # viser sends every keystroke; score once typing 
 # each ranking goes out at once and the figures only once typing has paused this long.
 FIRST_FIGURES_AFTER_S = 1.5
 TYPED_FIGURES_AFTER_S = 0.3
+# A new tab's first rows and its picture go out alone, and the rest of its page (attention
+# panel, What if, Image, Edit boxes) this much later: sent together, the browser built and laid
+# out all of it before it painted a row; sooner, it came before the rows were painted
+# (docs/benchmarks.md, "The rest of the page after the rows").
+REST_OF_PAGE_AFTER_S = 0.4
 MAX_UPLOAD_BYTES = 20_000_000
 MAX_UPLOAD_PIXELS = 25_000_000
 
@@ -100,58 +112,76 @@ class InteractivePage:
                  notify: Callable[[str, str], None] = lambda title, body: None,
                  camera: viser.CameraHandle | None = None,
                  download: Callable[[str, bytes], None] | None = None,
-                 flush: Callable[[], None] = lambda: None):
-        """`flush`: send what is queued for the tab now (viser batches messages)."""
+                 flush: Callable[[], None] = lambda: None, rest_after: float = 0.0):
+        """`flush`: send what is queued for the tab now (viser batches messages).
+        `rest_after`: seconds between the first rows' flush and the rest of the page; the
+        page's lock is held meanwhile, so a click or a key waits for the whole page."""
         self.lock = threading.RLock()
-        self.flush = flush
-        self.camera = camera
-        self.scoring = scoring          # None: score on the debounce timer's thread
-        self.typed = 0                  # instructions typed so far: a newer one makes older stale
-        self.session = ExplainSession(scorer)
-        self.notify = notify
-        self.session.load(start.scene, start.name, start.examples, prepared=start.prepared)
-        self.last_ms: float | None = None
+        with self.lock:
+            self.flush = flush
+            self.camera = camera
+            self.scoring = scoring          # None: score on the debounce timer's thread
+            self.typed = 0          # instructions typed so far: a newer one makes older stale
+            self.session = ExplainSession(scorer)
+            self.notify = notify
+            self.session.load(start.scene, start.name, start.examples, prepared=start.prepared)
+            self.last_ms: float | None = None
 
-        self.image, self.attention = page_frame(gui, scene_api, scorer.config,
-                                                self.session.options, self._clicked,
-                                                self._attention_changed, controls_width=380,
-                                                explain_by=True)
-        self.status = gui.add_html("")
-        self.debounce = Debouncer(DEBOUNCE_S, self._queue_instruction)
-        with gui.add_folder("Instruction"):
-            self.instruction = InstructionBox(gui, start.examples, self._typed)
-        with gui.add_folder("Boxes"):
-            self.threshold = gui.add_slider("Threshold", 0.0, 1.0, 0.01,
-                                            self.session.options.threshold)
-            self.hide = gui.add_checkbox("Hide below threshold", False)
-            # no hint: its tooltip would stay over the slider above after a click
-            self.per_object = gui.add_checkbox("One box per object", False)
-            gui.add_html(text_html(f'<span style="color:#666">one object: proposals '
-                                   f'overlapping by IoU &ge; {SAME_OBJECT_IOU:g}, shown as '
-                                   f'its best box (+n)</span>'))
-            for control in (self.threshold, self.hide, self.per_object):
-                control.on_update(lambda _: self._options_changed())
-        self.table = CandidateTable(gui, self.pick)
-        self.whatif = WhatIfPanel(gui, self.what_if)
-        with gui.add_folder("Image"):
-            self.upload = gui.add_upload_button("Upload image", mime_type="image/*",
-                                                hint=f"PNG, JPEG, BMP, WebP or TIFF, up to "
-                                                f"{MAX_UPLOAD_BYTES // 1_000_000} MB and "
-                                                f"{MAX_UPLOAD_PIXELS // 1_000_000} MP; "
-                                                f"regions are proposed anew")
-            self.upload_status = gui.add_html("")
-            self.upload.on_upload(lambda _: self.load_upload(self.upload.value.name,
-                                                             self.upload.value.content))
-        self.edit_panel = EditPanel(gui, scene_api, self.image, self.apply_edit,
-                                    lambda: self.session.selected,
-                                    lambda: self.session.loaded.display, download)
-        self.edit_panel.reset(CandidateEdits.of(start.scene), start.examples)
-        self.figures_shown, self.figure_timer = False, None
-        self.set_instruction(self.instruction.text.value, figures_after=FIRST_FIGURES_AFTER_S,
-                             known=start.first)
-        if camera is not None:
-            self._fit_camera()
-            camera.on_update(self._camera_moved)
+            self.image = controls_column(gui, scene_api, self._clicked, controls_width=380)
+            self.status = gui.add_html("")
+            self.debounce = Debouncer(DEBOUNCE_S, self._queue_instruction)
+            with gui.add_folder("Instruction"):
+                self.instruction = InstructionBox(gui, start.examples, self._typed)
+            with gui.add_folder("Boxes"):
+                self.threshold = gui.add_slider("Threshold", 0.0, 1.0, 0.01,
+                                                self.session.options.threshold)
+                self.hide = gui.add_checkbox("Hide below threshold", False)
+                # no hint: its tooltip would stay over the slider above after a click
+                self.per_object = gui.add_checkbox("One box per object", False)
+                gui.add_html(text_html(f'<span style="color:#666">one object: proposals '
+                                       f'overlapping by IoU &ge; {SAME_OBJECT_IOU:g}, shown as '
+                                       f'its best box (+n)</span>'))
+                for control in (self.threshold, self.hide, self.per_object):
+                    control.on_update(lambda _: self._options_changed())
+            self.table = CandidateTable(gui, self.pick)
+            self._first_rows(start)
+            time.sleep(rest_after)
+            self.attention = attention_side_panel(gui, scorer.config, self.session.options,
+                                                  self._attention_changed, explain_by=True)
+            self.whatif = WhatIfPanel(gui, self.what_if)
+            with gui.add_folder("Image"):
+                self.upload = gui.add_upload_button("Upload image", mime_type="image/*",
+                                                    hint=f"PNG, JPEG, BMP, WebP or TIFF, up to "
+                                                    f"{MAX_UPLOAD_BYTES // 1_000_000} MB and "
+                                                    f"{MAX_UPLOAD_PIXELS // 1_000_000} MP; "
+                                                    f"regions are proposed anew")
+                self.upload_status = gui.add_html("")
+                self.upload.on_upload(lambda _: self.load_upload(self.upload.value.name,
+                                                                 self.upload.value.content))
+            self.edit_panel = EditPanel(gui, scene_api, self.image, self.apply_edit,
+                                        lambda: self.session.selected,
+                                        lambda: self.session.loaded.display, download)
+            self.edit_panel.reset(CandidateEdits.of(start.scene), start.examples)
+            self.figures_shown, self.figure_timer = False, None
+            self.set_instruction(self.instruction.text.value, figures_after=FIRST_FIGURES_AFTER_S,
+                                 known=start.first)
+            if camera is not None:
+                self._fit_camera()
+                camera.on_update(self._camera_moved)
+
+    def _first_rows(self, start: StartScene) -> None:
+        """The start instruction's ranking and the status, flushed, then the picture, before
+        the rest of the page exists (the full redraw after it finds both unchanged)."""
+        s = self.session
+        try:
+            s.rescore(self.instruction.text.value, start.first)
+        except TokenizerError:
+            return                  # the full redraw says why
+        self.table.show(s.result, len(s.loaded.scene), s.selected, groups=s.groups())
+        self._show_status()
+        self.flush()
+        self.image.show(s.canvas())
+        self.flush()
 
     # --- events (each takes the lock, updates the session, redraws what changed) ---
     def _typed(self, text: str) -> None:
@@ -396,6 +426,8 @@ class PageApp:
                  require_token: bool = True):
         self.make_page = make_page
         self.pages: dict[int, Page] = {}
+        self.left_early: set[int] = set()     # tabs that closed while their page was built
+        self.pages_lock = threading.Lock()
         self.guard = ConnectionGuard(host, port, new_token() if require_token else None)
         self.server = open_server(host, port, self.guard)
         self.server.on_client_connect(self._connect)
@@ -407,10 +439,21 @@ class PageApp:
         return self.guard.page_url()
 
     def _connect(self, client: viser.ClientHandle) -> None:
-        self.pages[client.client_id] = self.make_page(client)
+        page = self.make_page(client)
+        with self.pages_lock:
+            left = client.client_id in self.left_early
+            if left:
+                self.left_early.discard(client.client_id)
+            else:
+                self.pages[client.client_id] = page
+        if left:
+            page.close()
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
-        page = self.pages.pop(client.client_id, None)
+        with self.pages_lock:
+            page = self.pages.pop(client.client_id, None)
+            if page is None:
+                self.left_early.add(client.client_id)
         if page is not None:
             page.close()
 
@@ -443,7 +486,8 @@ class ViewerApp(PageApp):
     def _page(self, client: viser.ClientHandle) -> InteractivePage:
         return InteractivePage(client.gui, client.scene, self.scorer, self.start_scene,
                                self.scoring, notify=red_notice(client), camera=client.camera,
-                               download=client.send_file_download, flush=client.flush)
+                               download=client.send_file_download, flush=client.flush,
+                               rest_after=REST_OF_PAGE_AFTER_S)
 
     def stop(self) -> None:
         super().stop()

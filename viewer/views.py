@@ -44,6 +44,7 @@ class ImageView:
         self.on_click = on_click
         self.handle: viser.ImageHandle | None = None
         self.size = (0, 0)
+        self.shown: np.ndarray | None = None
 
     @property
     def world_size(self) -> tuple[float, float]:
@@ -51,9 +52,13 @@ class ImageView:
         return IMAGE_HEIGHT * w / max(h, 1), IMAGE_HEIGHT
 
     def show(self, canvas: np.ndarray) -> None:
+        """Send the canvas, unless it is the one the browser has (a redraw that changed no
+        box would cost the browser a JPEG decode and a texture upload for nothing)."""
         h, w = canvas.shape[:2]
         if self.handle is not None and self.size == (w, h):
-            self.handle.image = canvas
+            if not np.array_equal(canvas, self.shown):
+                self.handle.image = canvas
+                self.shown = canvas
             return
         if self.handle is not None:
             self.handle.remove()
@@ -62,6 +67,7 @@ class ImageView:
         self.handle = self.scene.add_image("/canvas", canvas, rw, rh, format="jpeg",
                                            jpeg_quality=88, cast_shadow=False,
                                            receive_shadow=False)
+        self.shown = canvas
         self.handle.on_click(self._clicked)
 
     def _clicked(self, event: viser.SceneNodePointerEvent) -> None:
@@ -115,25 +121,29 @@ class CandidateTable:
             self.order = list(groups)
         else:
             self.order = result.ranked() if result is not None else list(range(num_regions))
-        if len(self.rows) != len(self.order):
-            for row in self.rows:
-                row.remove()
-            with self.folder:
-                self.rows = [self._row(i) for i in range(len(self.order))]
         marks = marks or {}
-        for rank, (row, k) in enumerate(zip(self.rows, self.order, strict=True)):
+        looks = []
+        for rank, k in enumerate(self.order):
             p = "-" if result is None else f"{result.probs[k]:.4f}"
             mark = f" · {marks[k]}" if k in marks else ""
             more = len(groups[k]) - 1 if groups is not None else 0
             label = f"{rank + 1}. region {k} · p={p}{mark}" + (f" · +{more}" if more else "")
-            colour = "pink" if k == selected or (more and selected in groups[k]) else "gray"
+            looks.append((label, "pink" if k == selected or (more and selected in groups[k])
+                          else "gray"))
+        if len(self.rows) != len(self.order):
+            # new rows are born with their look: one message each, not three (first load)
+            for row in self.rows:
+                row.remove()
+            with self.folder:
+                self.rows = [self._row(i, *look) for i, look in enumerate(looks)]
+        for row, (label, colour) in zip(self.rows, looks, strict=True):
             if row.label != label:
                 row.label = label
             if row.color != colour:
                 row.color = colour
 
-    def _row(self, i: int) -> viser.GuiButtonHandle:
-        button = self.gui.add_button(f"row {i}")
+    def _row(self, i: int, label: str, colour: str) -> viser.GuiButtonHandle:
+        button = self.gui.add_button(label, color=colour)
         button.on_click(lambda _: self.on_pick(self.order[i]))
         return button
 
@@ -387,20 +397,34 @@ class AttentionPanel:
         self.grid.figure = head_grid_figure(result.attention_of(candidate), result.labels)
 
 
-def page_frame(gui: viser.GuiApi, scene_api: viser.SceneApi, config: ModelConfig,
-               options: ViewOptions, clicked: Callable, attention_changed: Callable,
-               controls_width: int, explain_by: bool = False
-               ) -> tuple[ImageView, AttentionPanel]:
-    """What every mode's page shares: the mode's controls (added to `gui` after this) and
-    below them the attention panel, in one column docked right, so the picture gets the rest
-    of the window (a left dock left it about 530 x 420 px of 1600 x 1000). The column's
-    minimize control folds it away; the split between the two panels can be dragged."""
+def controls_column(gui: viser.GuiApi, scene_api: viser.SceneApi, clicked: Callable,
+                    controls_width: int) -> ImageView:
+    """The picture, and the mode's controls (added to `gui` after this) in one column docked
+    right, so the picture gets the rest of the window (a left dock left it about 530 x 420 px
+    of 1600 x 1000). The column's minimize control folds it away."""
     image = ImageView(scene_api, clicked)
     gui.main_panel.dock_right()
     gui.main_panel.set_width(controls_width)
+    return image
+
+
+def attention_side_panel(gui: viser.GuiApi, config: ModelConfig, options: ViewOptions,
+                         attention_changed: Callable, explain_by: bool = False
+                         ) -> AttentionPanel:
+    """The attention panel, docked below the controls' column; the split can be dragged."""
     side = gui.add_panel()
     with side.add_tab("Attention") as tab:
         attention = AttentionPanel(gui, config.num_layers, config.num_heads, options,
                                    attention_changed, explain_by, container=tab)
     side.dock_below(gui.main_panel)
-    return image, attention
+    return attention
+
+
+def page_frame(gui: viser.GuiApi, scene_api: viser.SceneApi, config: ModelConfig,
+               options: ViewOptions, clicked: Callable, attention_changed: Callable,
+               controls_width: int, explain_by: bool = False
+               ) -> tuple[ImageView, AttentionPanel]:
+    """What every mode's page shares: the picture, the controls' column and the attention
+    panel below it."""
+    image = controls_column(gui, scene_api, clicked, controls_width)
+    return image, attention_side_panel(gui, config, options, attention_changed, explain_by)
