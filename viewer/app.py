@@ -44,17 +44,18 @@ from .whatif import WhatIf, drop_box, hide_word, other_instruction
 from .whatif_panel import WhatIfPanel
 
 DEBOUNCE_S = 0.08              # viser sends every keystroke; score once typing pauses
-# The attention figures trail the rows they belong to: viser sends plotly.js (3.5 MB) with a
-# tab's first figure, and a browser that parses it, or redraws a heatmap, before painting
-# showed the rows late (bench/bench_first_load.py, docs/benchmarks.md). While the user types,
-# each ranking goes out at once and the figures only once typing has paused this long.
-FIRST_FIGURES_AFTER_S = 1.5
-TYPED_FIGURES_AFTER_S = 0.3
 # A new tab's first rows and its picture go out alone, and the rest of its page (attention
 # panel, What if, Image, Edit boxes) this much later: sent together, the browser built and laid
-# out all of it before it painted a row; sooner, it came before the rows were painted
+# out all of it before it painted a row, and at 0.4 s it still came too soon on a busy machine
 # (docs/benchmarks.md, "The rest of the page after the rows").
-REST_OF_PAGE_AFTER_S = 0.4
+REST_OF_PAGE_AFTER_S = 0.8
+# The attention figures trail the rows they belong to: viser sends plotly.js (3.5 MB) with a
+# tab's first figure, and a browser that parses it, or redraws a heatmap, before painting
+# showed the rows late (bench/bench_first_load.py, docs/benchmarks.md). A new tab's come this
+# long after the rest of its page (1.5 s after its rows). While the user types, each ranking
+# goes out at once and the figures only once typing has paused for TYPED_FIGURES_AFTER_S.
+FIRST_FIGURES_AFTER_S = 0.7
+TYPED_FIGURES_AFTER_S = 0.3
 MAX_UPLOAD_BYTES = 20_000_000
 MAX_UPLOAD_PIXELS = 25_000_000
 
