@@ -490,6 +490,29 @@ def test_a_new_tabs_first_rows_go_out_before_the_rest_of_its_page(server, scorer
     page.close()
 
 
+def test_the_picture_is_sent_again_only_when_a_pixel_changed(server):
+    """A redraw that changes no box (the page's build redraws what its first rows showed)
+    would cost the browser a JPEG decode and a texture upload for nothing."""
+    from viewer.views import ImageView
+    view = ImageView(server.scene, lambda x, y: None)
+    canvas = np.zeros((40, 60, 3), np.uint8)
+    view.show(canvas)
+    sent = []
+
+    class Handle:           # stands for viser's handle: records what would go to the browser
+        image = property(lambda self: None, lambda self, value: sent.append(value.copy()))
+
+    view.handle = Handle()
+    view.show(canvas.copy())
+    assert sent == []
+    changed = canvas.copy()
+    changed[5, 5] = 255
+    view.show(changed)
+    assert len(sent) == 1 and sent[0][5, 5].tolist() == [255, 255, 255]
+    view.show(changed.copy())
+    assert len(sent) == 1
+
+
 def test_a_tab_that_closes_while_its_page_is_built_leaves_no_page(monkeypatch):
     """viser reports the tab's disconnect while its page is still being built (the pause
     before the rest of the page): the page is closed once built, and not kept."""
