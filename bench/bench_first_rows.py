@@ -19,11 +19,10 @@ import os
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_viewer_load import ARGS, CHROMIUM, ROW, free_port  # noqa: E402
+from bench_viewer_load import ARGS, CHROMIUM, first_row_after, free_port  # noqa: E402
 
 VIEWER = ("import sys, viewer.app as app, viewer.cli as cli\n"
           "if sys.argv[1] != '-': app.REST_OF_PAGE_AFTER_S = float(sys.argv[1])\n"
@@ -62,11 +61,9 @@ async def loads(urls: dict[str, str], rounds: int) -> dict[str, list[float]]:
             for name, url in urls.items():
                 context = await browser.new_context(viewport={"width": 1600, "height": 1000})
                 page = await context.new_page()
-                opened = time.monotonic()
-                await page.goto(url)
-                await page.get_by_role("button", name=ROW).first.wait_for(timeout=120_000)
+                seconds = await first_row_after(page, url)
                 if r:
-                    out[name].append(time.monotonic() - opened)
+                    out[name].append(seconds)
                 await context.close()
         await browser.close()
     return out

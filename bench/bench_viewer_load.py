@@ -61,6 +61,15 @@ def start_viewer(port: int) -> tuple[subprocess.Popen, str]:
     raise RuntimeError("tdu-viewer did not start")
 
 
+async def first_row_after(page, url: str) -> float:
+    """Seconds from opening `url` to the first row of its candidate table: the first-load
+    figure of docs/benchmarks.md."""
+    opened = time.monotonic()
+    await page.goto(url)
+    await page.get_by_role("button", name=ROW).first.wait_for(timeout=120_000)
+    return time.monotonic() - opened
+
+
 async def picture_changed(page, before: bytes, since: float, timeout: float = 10) -> float:
     """Seconds from `since` until the scene canvas looks different from `before`, polling
     screenshots: an upper bound, late by at most one screenshot."""
@@ -78,10 +87,7 @@ async def tab(browser, url: str, seed: int, until: float, latencies: list[float]
     rest of the instruction is scored and drawn, so the picture before it can be kept."""
     context = await browser.new_context(viewport={"width": viewport[0], "height": viewport[1]})
     page = await context.new_page()
-    opened = time.monotonic()
-    await page.goto(url)
-    await page.get_by_role("button", name=ROW).first.wait_for(timeout=120_000)
-    loads.append(time.monotonic() - opened)
+    loads.append(await first_row_after(page, url))
     box = page.locator(INPUT)
     scored = page.locator(".tdu-scored")
     rng = random.Random(seed)
