@@ -14,12 +14,14 @@ from core_model.training.attention_aux import (
     AttentionSupervision,
     attention_labels,
     compared_objects,
+    held_divergence,
 )
 from core_model.training.relation_aux import record_scene
 from core_model.training.train import train
 
 from .test_relation_aux import (
     MICRO,
+    metrics,
     recipe,
     sample,
     small_generated,
@@ -70,6 +72,34 @@ def test_the_loss_counts_supervised_rows_and_pulls_the_head_onto_the_compared_re
     assert loss.loss(scores.softmax(-1), torch.zeros(3, 7, dtype=torch.int8)).item() == 0.0
 
 
+def test_the_hold_pulls_only_unsupervised_rows_of_the_head_back_to_the_reference():
+    reference = torch.tensor([[0.5, 0.2, 0.1, 0.0, 0.0],
+                              [0.1, 0.1, 0.1, 0.1, 0.0]])
+    assert held_divergence(reference, reference).item() == pytest.approx(0.0, abs=1e-7)
+    # the words' share of the row counts: the same regions at half the mass differ
+    assert held_divergence(reference, reference / 2).item() > 0.05
+    hold = AttentionSupervision(hold=2.0, reference=torch.nn.Linear(1, 1))
+    scores = torch.zeros(2, 2, 5, requires_grad=True)
+    labels = torch.tensor([[1, 0, 1, 0, 0, 0],    # supervised: slot 1 is the anchor
+                           [0, 0, 0, 0, 0, 0]], dtype=torch.int8)
+    held = torch.stack([reference[0], reference[0]])
+    value = hold.loss(scores.softmax(-1), labels, held)
+    pulled = -np.log(1 / 5)
+    assert value.item() == pytest.approx(
+        pulled + 2.0 * held_divergence(held[1:], torch.full((1, 5), 0.2)).item(), rel=1e-5)
+    value.backward()
+    head = attention_aux.SUPERVISED_HEAD
+    assert scores.grad[:, 1 - head].abs().sum() == 0
+    # row 1 is drawn towards the reference's slot 0 and away from its empty slots
+    assert scores.grad[1, head, 0] < 0 < scores.grad[1, head, 4]
+    # row 0 feels only the pull onto its anchor, as without the hold
+    alone = torch.zeros(2, 2, 5, requires_grad=True)
+    AttentionSupervision().loss(alone.softmax(-1), labels).backward()
+    assert torch.allclose(scores.grad[0], alone.grad[0])
+    with pytest.raises(ValueError, match="needs the model it started from"):
+        AttentionSupervision(hold=1.0)
+
+
 def test_labels_mark_the_context_slots_on_the_compared_objects(small_generated, tokenizer):
     cfg = make_config("demo", **MICRO)
     data = MLUFIDataset(small_generated, "train", cfg, tokenizer, size=None,
@@ -92,6 +122,35 @@ def test_a_run_trains_the_attention_loss_and_resumes_exactly(small_generated, tm
     logged = [m for m in straight if "loss" in m]
     assert all(m["attention_loss"] > 0 for m in logged)
     assert straight == again
+
+
+def test_a_held_run_differs_from_a_free_one_resumes_exactly_and_saves_no_reference(
+        small_generated, tmp_path):
+    start = tmp_path / "start"
+    train(small_generated, start, make_config("demo", **MICRO, dropout=0.1),
+          recipe(steps=3, eval_every=3), progress=False)
+    held = recipe(relation_aux=1.0, attention_aux=0.5, attention_hold=5.0,
+                  init=str(start / "latest"))
+    straight, again = straight_and_resumed(small_generated, tmp_path, held)
+    assert straight == again
+    train(small_generated, tmp_path / "free", make_config("demo", **MICRO, dropout=0.1),
+          recipe(relation_aux=1.0, attention_aux=0.5, init=str(start / "latest")),
+          progress=False)
+    def attention_losses(run):
+        return [m["attention_loss"] for m in run if "loss" in m]
+    assert attention_losses(straight) != attention_losses(metrics(tmp_path / "free"))
+    state = torch.load(tmp_path / "straight" / "latest" / "trainer_state.pt",
+                       weights_only=False)
+    assert state["attention_heads"] == {}
+
+
+def test_a_hold_needs_the_attention_loss_and_an_init(small_generated, tmp_path):
+    for cfg in (recipe(attention_hold=1.0, init=str(tmp_path)),
+                recipe(attention_hold=1.0, attention_aux=0.5)):
+        with pytest.raises(ValueError, match="--attention-hold holds"):
+            train(small_generated, tmp_path / "run", make_config("demo", **MICRO), cfg,
+                  progress=False)
+    assert not (tmp_path / "run").exists()
 
 
 def test_the_attention_loss_needs_data_that_records_relations(tmp_path):

@@ -6,7 +6,6 @@ import torch
 import torch.distributed as dist
 
 from ..data.dataset import MLUFIDataset, training_order
-from ..model.layout import SequenceLayout
 from ..model.model import Batch, ModelOutput, TargetDependentUniter
 from .aux import AuxLoss
 from .listwise import balanced_pair_loss, listwise_loss
@@ -49,12 +48,15 @@ class Batches:
         return indices[self.rank * size:(self.rank + 1) * size]
 
 
-def aux_input(a: AuxLoss, out: ModelOutput, layout: SequenceLayout) -> torch.Tensor:
-    """What an auxiliary loss reads: the target token's final state [B, H], or its last-layer
-    attention over the context slots [B, heads, N]."""
+def aux_value(a: AuxLoss, out: ModelOutput, batch: Batch, labels: torch.Tensor
+              ) -> torch.Tensor:
+    """An auxiliary loss on what it reads: the target token's final state [B, H], or its
+    last-layer attention over the context slots [B, heads, N] (with a held reference's)."""
+    layout = batch.layout
     if a.heads.reads == "target_attention":
-        return out.attentions[-1][:, :, layout.target, layout.context]
-    return out.hidden[:, layout.target]
+        attention = out.attentions[-1][:, :, layout.target, layout.context]
+        return a.heads.loss(attention, labels, a.heads.reference_attention(batch))
+    return a.heads.loss(out.hidden[:, layout.target], labels)
 
 
 def train_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: Batch, lr: float,
@@ -73,8 +75,7 @@ def train_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: 
         if batch.groups is not None:
             loss = (balanced_pair_loss(out.logits, batch.labels)
                     + cfg.listwise * listwise_loss(out.logits, batch.groups, batch.labels))
-        aux_values = [a.heads.loss(aux_input(a, out, batch.layout), labels)
-                      for a, labels in aux]
+        aux_values = [aux_value(a, out, batch, labels) for a, labels in aux]
         for (a, _), value in zip(aux, aux_values, strict=True):
             loss = loss + a.weight * value
     optimizer.zero_grad(set_to_none=True)

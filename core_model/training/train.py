@@ -62,7 +62,8 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
     datasets = open_splits(data, model, model_config, tokenizer, cfg, backbone,
                            progress and rank == 0)
     optimizer = make_optimizer(model, cfg)
-    aux = aux_losses(optimizer, datasets["train"], model_config.hidden_size, cfg)
+    aux = aux_losses(optimizer, datasets["train"], model_config.hidden_size, cfg,
+                     held_reference(model_config, cfg, tokenizer, backbone))
     loop = restored(state, optimizer, aux, started) if state else Progress(started)
     ddp = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     run = Run(out, rank, instruction_words(datasets["train"].records.values()),
@@ -111,12 +112,26 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
 
 
 def check_start(out: Path, cfg: TrainConfig, world: int, resume: bool) -> None:
-    """Refuse, before any work, to overwrite a run or to split a batch unevenly."""
+    """Refuse, before any work, to overwrite a run, to split a batch unevenly or to hold an
+    attention with nothing to hold it to."""
     if not resume and (out / LATEST_DIR / STATE_FILE).is_file():
         raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or "
                               f"choose another --out")
     if cfg.batch_size % world:
         raise ValueError(f"batch size {cfg.batch_size} does not split over {world} processes")
+    if cfg.attention_hold > 0 and (cfg.attention_aux <= 0 or not cfg.init):
+        raise ValueError("--attention-hold holds --attention-aux's head where the --init "
+                         "model put it: pass both")
+
+
+def held_reference(model_config: ModelConfig, cfg: TrainConfig, tokenizer: InstructionTokenizer,
+                   backbone: VisionBackbone | None) -> TargetDependentUniter | None:
+    """--attention-hold's reference: the --init model, loaded again (a resumed run's model has
+    moved) and apart from the run's random stream; None when nothing is held."""
+    if cfg.attention_hold <= 0:
+        return None
+    with torch.random.fork_rng():
+        return initial_model(model_config, cfg, tokenizer, backbone)
 
 
 def vision_backbone(model_config: ModelConfig, cfg: TrainConfig

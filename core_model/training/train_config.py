@@ -91,6 +91,10 @@ class TrainConfig:
                                    "target token's last-layer attention onto the regions of "
                                    "what its relation compares (the anchor of \"left of the "
                                    "can\", an extreme's look-alikes); generated data; default 0")
+    attention_hold: float = setting(0.0, "with --attention-aux: weight of a term keeping that "
+                                    "head's attention where the --init model put it on the "
+                                    "instructions the loss does not supervise (KL to the --init "
+                                    "model's; one more forward pass a step); default 0")
     geometry_lr_scale: float = setting(1.0, "learning-rate multiplier for the geometry bias "
                                        "(--set geometry_bias=true), which starts at zero when "
                                        "grown on an --init without it")
