@@ -6,8 +6,13 @@ core_model/training/attention_aux.py, which `tdu train --attention-aux` trains o
 attention of the target token, per layer and head, on those objects' regions and on all
 regions. Chance is the compared regions' share of the regions times the second figure.
 
+With --look-alikes, the other rows instead: positives that loss does not supervise whose target
+has a look-alike (same kind and colour) in the scene, and the mass on the look-alikes' regions.
+That is where the attention loss moved a head it was not asked to move, and where
+--attention-hold keeps it (docs/experiment-log.md).
+
     python scripts/probe_attention_mass.py --checkpoint CK [--checkpoint CK2] --data D
-        [--split validation] [--samples 512]
+        [--split validation] [--samples 512] [--look-alikes] [--domain room]
 """
 
 from __future__ import annotations
@@ -17,32 +22,68 @@ import argparse
 import numpy as np
 import torch
 
-from core_model.data.dataset import split_for_checkpoint
+from core_model.data.dataset import MLUFIDataset, split_for_checkpoint
+from core_model.data.samples import region_owners
 from core_model.model.checkpoint import load_checkpoint, read_meta, resolve_checkpoint
 from core_model.training.attention_aux import attention_labels
 
 
+def compared_rows(dataset: MLUFIDataset) -> tuple[np.ndarray, np.ndarray]:
+    """(rows the attention loss supervises, [rows, K] their compared context slots)."""
+    labels = attention_labels(dataset)
+    rows = np.flatnonzero(labels[:, 0])
+    return rows, labels[rows, 1:]
+
+
+def lookalike_rows(dataset: MLUFIDataset) -> tuple[np.ndarray, np.ndarray]:
+    """(positives the attention loss does not supervise whose target has a look-alike,
+    [rows, K] the context slots on the look-alikes)."""
+    supervised = attention_labels(dataset)[:, 0] > 0
+    width = max(len(c) for c in dataset.context_slots.values())
+    rows, on = [], []
+    for i, s in enumerate(dataset.samples):
+        if supervised[i] or not s.label or s.info.get("absent"):
+            continue
+        record = dataset.records[s.image_file]
+        target = dataset.object_positions(s.image_file)[s.object_index]
+        looks = [(o.extra.get("kind"), (o.extra.get("attributes") or {}).get("colour"))
+                 for o in record.objects]
+        alike = [o for o, look in enumerate(looks) if o != target and look == looks[target]]
+        if not alike or looks[target][0] is None:
+            continue
+        owners = region_owners(record, dataset.regions[s.image_file].boxes)
+        slots = np.isin(owners[dataset.context_slots[s.image_file]], alike)
+        rows.append(i)
+        on.append(np.pad(slots, (0, width - len(slots))))
+    return np.array(rows, dtype=np.int64), np.array(on, dtype=np.int8).reshape(len(rows), width)
+
+
 @torch.no_grad()
-def attention_mass(checkpoint: str, data: str, split: str, samples: int
-                   ) -> tuple[np.ndarray, np.ndarray, float, int]:
-    """([layers, heads] mass on the compared regions, [layers, heads] mass on all regions, the
-    compared regions' mean share of the context, samples read)."""
+def attention_mass(checkpoint: str, data: str, split: str, samples: int, look_alikes: bool,
+                   domain: str | None) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """([layers, heads] mass on the compared (or look-alike) regions, [layers, heads] mass on
+    all regions, those regions' mean share of the context, samples read)."""
     model, tokenizer, _ = load_checkpoint(checkpoint)
     dataset = split_for_checkpoint(data, split, model.config, tokenizer,
                                    read_meta(resolve_checkpoint(checkpoint)), size=None,
                                    progress=False)
-    labels = attention_labels(dataset)
-    rows = np.flatnonzero(labels[:, 0])
+    rows, marks = (lookalike_rows if look_alikes else compared_rows)(dataset)
+    if domain is not None:
+        keep = [dataset.records[dataset.samples[i].image_file].extra.get("domain") == domain
+                for i in rows]
+        rows, marks = rows[keep], marks[keep]
     if len(rows) == 0:
-        raise SystemExit(f"{data} {split}: no sample whose relation compares objects")
-    rows = np.sort(np.random.default_rng(0).choice(rows, min(samples, len(rows)), replace=False))
+        raise SystemExit(f"{data} {split}: no sample to probe")
+    pick = np.sort(np.random.default_rng(0).choice(len(rows), min(samples, len(rows)),
+                                                   replace=False))
+    rows, marks = rows[pick], marks[pick]
     on_sum = all_sum = 0.0
     share = []
-    for chunk in np.array_split(rows, max(1, len(rows) // 32)):
-        batch = dataset.collate(list(chunk))
+    for chunk in np.array_split(np.arange(len(rows)), max(1, len(rows) // 32)):
+        batch = dataset.collate(list(rows[chunk]))
         out = model(batch, output_attentions=True)
         layout = batch.layout
-        on = torch.from_numpy(labels[chunk, 1:1 + layout.num_regions]).float()
+        on = torch.from_numpy(marks[chunk, :layout.num_regions]).float()
         maps = torch.stack([a[:, :, layout.target, layout.context] for a in out.attentions], 1)
         on_sum = on_sum + (maps * on[:, None, None]).sum(-1).sum(0).numpy()
         all_sum = all_sum + maps.sum(-1).sum(0).numpy()
@@ -56,12 +97,17 @@ def main() -> None:
     p.add_argument("--data", required=True)
     p.add_argument("--split", default="validation")
     p.add_argument("--samples", type=int, default=512)
+    p.add_argument("--look-alikes", action="store_true", help="the unsupervised positives "
+                   "with a look-alike, and the mass on the look-alikes")
+    p.add_argument("--domain", help="only this domain's images (tabletop, room)")
     args = p.parse_args()
     torch.set_num_threads(1)
     for checkpoint in args.checkpoint:
-        on, every, share, n = attention_mass(checkpoint, args.data, args.split, args.samples)
-        print(f"{checkpoint}: {n} samples; the compared regions are {share:.1%} of the context")
-        print("| layer | head | on the compared regions | on all regions |")
+        on, every, share, n = attention_mass(checkpoint, args.data, args.split, args.samples,
+                                             args.look_alikes, args.domain)
+        what = "look-alike" if args.look_alikes else "compared"
+        print(f"{checkpoint}: {n} samples; the {what} regions are {share:.1%} of the context")
+        print(f"| layer | head | on the {what} regions | on all regions |")
         print("|---|---|---|---|")
         for layer in range(on.shape[0]):
             for head in range(on.shape[1]):

@@ -238,3 +238,14 @@ def test_probe_attention_mass_gives_each_heads_share_on_the_compared_regions(tin
     config = json.loads((tiny_run / "best" / "config.json").read_text())["model"]
     assert len(rows) == config["num_layers"] * config["num_heads"], out
     assert all(0 <= on <= every <= 1 for on, every in rows), out
+
+
+def test_probe_attention_mass_reads_the_look_alikes_of_unsupervised_positives(tiny_run, data,
+                                                                            tmp_path):
+    out = script("probe_attention_mass.py", "--checkpoint", tiny_run, "--data", data,
+                 "--split", "train", "--look-alikes", cwd=tmp_path)
+    found = re.search(r"^\S+: (\d+) samples; the look-alike regions are ([\d.]+)% of the "
+                      r"context$", out, re.M)
+    assert found and int(found[1]) > 0 and 0 < float(found[2]) < 100, out
+    rows = re.findall(r"^\| \d \| \d \| ([\d.]+) \| ([\d.]+) \|$", out, re.M)
+    assert rows and all(0 <= float(a) <= float(b) <= 1 for a, b in rows), out
