@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from core_model.data.dataset import MLUFIDataset, split_for_checkpoint
-from core_model.data.samples import region_owners
+from core_model.data.samples import object_looks, region_owners
 from core_model.model.checkpoint import load_checkpoint, read_meta, resolve_checkpoint
 from core_model.training.attention_aux import attention_labels
 
@@ -40,19 +40,19 @@ def lookalike_rows(dataset: MLUFIDataset) -> tuple[np.ndarray, np.ndarray]:
     [rows, K] the context slots on the look-alikes)."""
     supervised = attention_labels(dataset)[:, 0] > 0
     width = max(len(c) for c in dataset.context_slots.values())
+    looks = {name: object_looks(record) for name, record in dataset.records.items()}
+    owners = {name: region_owners(dataset.records[name], r.boxes)[dataset.context_slots[name]]
+              for name, r in dataset.regions.items()}
     rows, on = [], []
     for i, s in enumerate(dataset.samples):
         if supervised[i] or not s.label or s.info.get("absent"):
             continue
-        record = dataset.records[s.image_file]
+        mine = looks[s.image_file]
         target = dataset.object_positions(s.image_file)[s.object_index]
-        looks = [(o.extra.get("kind"), (o.extra.get("attributes") or {}).get("colour"))
-                 for o in record.objects]
-        alike = [o for o, look in enumerate(looks) if o != target and look == looks[target]]
-        if not alike or looks[target][0] is None:
+        alike = [o for o, look in enumerate(mine) if o != target and look == mine[target]]
+        if not alike or mine[target][0] is None:
             continue
-        owners = region_owners(record, dataset.regions[s.image_file].boxes)
-        slots = np.isin(owners[dataset.context_slots[s.image_file]], alike)
+        slots = np.isin(owners[s.image_file], alike)
         rows.append(i)
         on.append(np.pad(slots, (0, width - len(slots))))
     return np.array(rows, dtype=np.int64), np.array(on, dtype=np.int8).reshape(len(rows), width)

@@ -136,16 +136,20 @@ def image_samples(record: ImageRecord, regions: np.ndarray, seed: int = 0,
     return out
 
 
+def object_looks(record: ImageRecord) -> list[tuple[str | None, str | None]]:
+    """Each object's (kind, colour), where the data names them: equal looks are look-alikes."""
+    return [(o.extra.get("kind"), (o.extra.get("attributes") or {}).get("colour"))
+            for o in record.objects]
+
+
 def lookalike_order(record: ImageRecord, owners: np.ndarray, target: int,
                     negatives: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """The negatives, those on a look-alike (same kind and colour) first, then on another
     object of the target's kind, then the rest, each tier shuffled."""
-    def look(o: int) -> tuple:
-        extra = record.objects[o].extra
-        return extra.get("kind"), (extra.get("attributes") or {}).get("colour")
-    mine = look(target)
+    looks = object_looks(record)
+    mine = looks[target]
     tier = np.array([2 if o < 0 or o == target or mine[0] is None else
-                     0 if look(o) == mine else 1 if look(o)[0] == mine[0] else 2
+                     0 if looks[o] == mine else 1 if looks[o][0] == mine[0] else 2
                      for o in owners[negatives]], dtype=np.int64)
     shuffled = rng.permutation(len(negatives))
     return negatives[shuffled[np.argsort(tier[shuffled], kind="stable")]]
