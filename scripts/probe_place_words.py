@@ -69,7 +69,7 @@ def quadrant_probe(model: TargetDependentUniter, ds: MLUFIDataset) -> dict[str, 
         batch = ds.collate(idx)
         target = batch.layout.target
         vectors["input"].append(model.embed(batch)[0][:, target])
-        vectors["last layer"].append(model.encode(batch)[0][:, target])
+        vectors["last layer"].append(model.encode(batch).hidden[:, target])
         box = batch.region_loc[batch.target_index]
         halves.append(torch.stack([box[:, 0] + box[:, 2] > 1, box[:, 1] + box[:, 3] > 1], 1))
     y = torch.cat(halves).float()

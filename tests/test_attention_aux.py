@@ -159,3 +159,46 @@ def test_the_attention_loss_needs_data_that_records_relations(tmp_path):
         train(toy, tmp_path / "run", make_config("demo", **MICRO),
               recipe(attention_aux=1.0), progress=False)
     assert not (tmp_path / "run" / "metrics.jsonl").exists()
+
+
+def test_with_a_pointer_the_loss_reads_the_pointer_and_pulls_it_onto_the_compared_regions():
+    """A model with a pointer is supervised on it, not on a head of its last layer, and a few
+    steps on the loss alone move the pointer's mass onto the labelled slot."""
+    from core_model.model.model import TargetDependentUniter
+    from core_model.training.aux import AuxLoss
+    from core_model.training.step import aux_value
+
+    from .test_model import make_batch
+    torch.manual_seed(0)
+    model = TargetDependentUniter(make_config("tiny", pointer=4, head_source="target"))
+    batch = make_batch(model)
+    labels = torch.zeros(3, 1 + batch.context_index.shape[1], dtype=torch.int8)
+    labels[:, 0], labels[:, 2] = 1, 1            # every row: the compared object is at slot 1
+    supervision = AuxLoss("attention", AttentionSupervision(), np.zeros((0, 0)), 1.0)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
+    masses = []
+    for _ in range(30):
+        out = model(batch, output_hidden=True)
+        value = aux_value(supervision, out, batch, labels)
+        assert value.item() == pytest.approx(
+            -torch.log(out.pointer[:, 1]).mean().item(), rel=1e-5)
+        masses.append(out.pointer[:, 1].mean().item())
+        optimizer.zero_grad()
+        value.backward()
+        optimizer.step()
+    assert masses[0] < 0.4 and masses[-1] > 0.9
+
+
+def test_a_run_trains_the_pointer_and_refuses_to_hold_it(small_generated, tmp_path):
+    from core_model.model.checkpoint import load_checkpoint
+    config = make_config("demo", **MICRO, pointer=4, dropout=0.1)
+    train(small_generated, tmp_path / "run", config,
+          recipe(relation_aux=1.0, attention_aux=0.5), progress=False)
+    assert all(m["attention_loss"] > 0 for m in metrics(tmp_path / "run") if "loss" in m)
+    model, _, _ = load_checkpoint(tmp_path / "run" / "latest")
+    assert model.config.pointer == 4 and model.pointer.out.weight.abs().sum() > 0
+    with pytest.raises(ValueError, match="no head to hold"):
+        train(small_generated, tmp_path / "held", config,
+              recipe(attention_aux=0.5, attention_hold=1.0, init=str(tmp_path / "run" / "latest")),
+              progress=False)
+    assert not (tmp_path / "held").exists()

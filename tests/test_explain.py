@@ -199,3 +199,22 @@ def test_bad_requests_are_refused(toy_scorer, test_scenes, tiny_model, tokenizer
     training.model.train()
     with pytest.raises(ValueError, match="eval mode"):
         training.explain(scene, text)
+
+
+def test_a_pointers_read_counts_in_the_relevance(tokenizer):
+    """With every layer's attention output cut, the target's state reads the regions only
+    through the pointer: their relevance is then the pointer's share alone, and it is not 0."""
+    torch.manual_seed(0)
+    model = TargetDependentUniter(make_config("tiny", pointer=4, head_source="target")).eval()
+    for layer in model.layers:
+        torch.nn.init.zeros_(layer.attention.out.weight)
+    torch.nn.init.normal_(model.pointer.out.weight, std=0.5)
+    scorer = Scorer(model, tokenizer)
+    scene = Scene(image=np.zeros((60, 80, 3), np.uint8),
+                  boxes=np.array([[0, 0, 20, 20], [30, 10, 60, 40], [50, 30, 79, 59]], float),
+                  features=np.random.default_rng(0).normal(size=(3, 16)).astype(np.float32))
+    explained = scorer.explain(scene, "the cup left of the can")
+    for k in range(3):
+        regions = explained.regions(k)
+        assert np.isfinite(regions).all() and regions.sum() > 1e-4
+        assert np.abs(explained.pieces(k)[1:-1]).max() == 0   # no layer mixed the words in

@@ -178,7 +178,8 @@ def test_tiny_model_overfits_a_handful_of_samples():
 @pytest.mark.parametrize("overrides", [{"share_target_embedder": False}, {"head_source": "target"},
                                        {"image_combine_projection": False},
                                        {"location_bands": 4}, {"geometry_bias": True},
-                                       {"geometry_gates": 3}, {"geometry_values": 4}])
+                                       {"geometry_gates": 3}, {"geometry_values": 4},
+                                       {"pointer": 4}])
 def test_model_variants_run_and_count_their_parameters(overrides):
     base = TargetDependentUniter(make_config("tiny"))
     model = TargetDependentUniter(make_config("tiny", **overrides)).eval()
@@ -373,12 +374,16 @@ def leave_the_zero_start(model: TargetDependentUniter) -> None:
     if model.geometry_values is not None:
         for out in model.geometry_values.out:
             torch.nn.init.normal_(out.weight, std=0.5)
+    if model.pointer is not None:
+        torch.nn.init.normal_(model.pointer.out.weight, std=0.5)
 
 
 @pytest.mark.parametrize("overrides", [dict(head_source="cls"), dict(head_source="target"),
                                        dict(head_source="target", geometry_bias=True),
                                        dict(head_source="target", geometry_gates=2),
-                                       dict(head_source="target", geometry_values=4)])
+                                       dict(head_source="target", geometry_values=4),
+                                       dict(head_source="target", pointer=4),
+                                       dict(head_source="cls", pointer=4)])
 def test_the_last_layer_for_the_heads_token_alone_is_exact(overrides):
     """forward() runs only the head's token through the last layer; the logits must equal those
     of the whole last layer (what output_hidden computes), padding included."""
@@ -399,7 +404,8 @@ def test_the_last_layer_for_the_heads_token_alone_is_exact(overrides):
                                        dict(num_layers=2, geometry_bias=True, geometry_gates=2,
                                             head_source="target"),
                                        dict(num_layers=2, geometry_bias=True, geometry_values=4,
-                                            head_source="target")])
+                                            head_source="target"),
+                                       dict(num_layers=2, pointer=4, head_source="target")])
 def test_a_scenes_shared_first_layer_projections_are_exact(overrides, tokenizer):
     """Scene batches project the tokens every candidate shares once; the probabilities and the
     attention maps must equal those of projecting every sequence on its own."""
@@ -427,7 +433,8 @@ def test_a_scenes_shared_first_layer_projections_are_exact(overrides, tokenizer)
                                        dict(num_layers=3, geometry_gates=2,
                                             head_source="target"),
                                        dict(num_layers=3, geometry_values=4,
-                                            head_source="target")])
+                                            head_source="target"),
+                                       dict(num_layers=3, pointer=4, head_source="target")])
 def test_maps_of_some_candidates_come_from_the_scoring_pass_exactly(overrides, tokenizer):
     torch.manual_seed(0)
     model = TargetDependentUniter(make_config("tiny", **overrides)).eval()
@@ -441,3 +448,25 @@ def test_maps_of_some_candidates_come_from_the_scoring_pass_exactly(overrides, t
     for k in (2, 5):
         np.testing.assert_allclose(some.maps[k], every.attention[k], atol=1e-6)
     np.testing.assert_allclose(some.attention_of(3), every.attention[3], atol=1e-6)
+
+
+def test_the_pointer_starts_at_zero_and_reads_only_the_scenes_regions():
+    """A fresh pointer adds nothing (a grown model computes its source's function); its
+    attention is a distribution over each sequence's own context slots, none on padding, and
+    the boxes it carries are the target's relative geometry to each slot."""
+    from core_model.model.model import relative_geometry
+    torch.manual_seed(0)
+    model = TargetDependentUniter(make_config("tiny", pointer=4, head_source="target")).eval()
+    plain = TargetDependentUniter(make_config("tiny", head_source="target")).eval()
+    plain.load_state_dict({k: v for k, v in model.state_dict().items()
+                           if not k.startswith("pointer")})
+    batch = make_batch(model, extra_regions=2)
+    with torch.no_grad():
+        out = model(batch)
+        torch.testing.assert_close(out.logits, plain(batch).logits)
+    torch.testing.assert_close(out.pointer.sum(-1), torch.ones(batch.size))
+    assert (out.pointer[~batch.context_mask] == 0).all()
+    assert (out.pointer[batch.context_mask] > 0).all()
+    boxes = batch.region_loc[batch.context_index]
+    torch.testing.assert_close(relative_geometry(boxes[:, :2], boxes),
+                               relative_geometry(boxes)[:, :2])

@@ -67,7 +67,7 @@ class LateFusion(TargetDependentUniter):
     def forward(self, batch: Batch, output_attentions: bool = False,
                 output_hidden: bool = False) -> ModelOutput:
         features = region_features(self.region_encoder, batch)
-        x, key_mask, attentions = self.encode(batch, features, output_attentions)
+        x, key_mask, attentions, _ = self.encode(batch, features, output_attentions)
         pooled = torch.tanh(self.pooler(x[:, 0]))
         target = self.target_branch(torch.cat([features[batch.target_index],
                                                batch.region_loc[batch.target_index]], dim=1))

@@ -45,6 +45,10 @@ class ModelConfig:
     #                                       mixed by the query token's state (model.py)
     geometry_values: int = 0              # > 0: attention also carries back where each region
     #                                       it reads lies relative to the query (model.py)
+    pointer: int = 0                      # > 0: one more attention from the head's token over the
+    #                                       regions, which --attention-aux supervises; it adds
+    #                                       what and where (a box embedding of this width) they
+    #                                       are to that token (model.py)
     # which network: Target-dependent UNITER or one of Table II's comparisons
     architecture: str = "td-uniter"       # "td-uniter", "late-fusion" or "mtcm"
     # head
@@ -85,6 +89,11 @@ class ModelConfig:
             raise ValueError(f"geometry_values must be 0 to 64, not {self.geometry_values}")
         if self.geometry_values and self.architecture != "td-uniter":
             raise ValueError(f"geometry_values needs the td-uniter sequence layout, not "
+                             f"{self.architecture!r}")
+        if not 0 <= self.pointer <= 64:
+            raise ValueError(f"pointer must be 0 to 64, not {self.pointer}")
+        if self.pointer and self.architecture != "td-uniter":
+            raise ValueError(f"pointer needs the td-uniter sequence layout, not "
                              f"{self.architecture!r}")
         if self.max_text_len < 3:
             raise ValueError("max_text_len must leave room for [CLS], one piece and [SEP]")

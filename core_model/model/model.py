@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -66,10 +67,20 @@ class ModelOutput:
     attentions: tuple[torch.Tensor, ...] | None = None  # per layer [B, heads, L, L]
     hidden: torch.Tensor | None = None         # [B, L, H] final layer
     key_mask: torch.Tensor | None = None       # [B, L] bool
+    pointer: torch.Tensor | None = None        # [B, N] the pointer's attention (config.pointer)
 
     @property
     def probs(self) -> torch.Tensor:
         return self.logits.float().softmax(-1)[:, 1]
+
+
+class Encoded(NamedTuple):
+    """What `TargetDependentUniter.encode` returns (its docstring says each)."""
+
+    hidden: torch.Tensor
+    key_mask: torch.Tensor
+    attentions: tuple[torch.Tensor, ...] | None
+    pointer: torch.Tensor | None
 
 
 class TextEmbedder(nn.Module):
@@ -110,28 +121,34 @@ def location_encoding(location: torch.Tensor, bands: int) -> torch.Tensor:
     return torch.cat([location, angles.sin().flatten(1), angles.cos().flatten(1)], dim=1)
 
 
-def relative_geometry(location: torch.Tensor) -> torch.Tensor:
+def relative_geometry(location: torch.Tensor, keys: torch.Tensor | None = None) -> torch.Tensor:
     """[B, M, 7] boxes -> [B, M, M, 9]: how box j (key) sits relative to box i (query): centre
     offset; the gap from i's right edge to j's left, from j's right edge to i's left, and the
     same below and above (positive where j lies wholly on that side); log size ratios; overlap
-    as intersection over j's area. Lengths are scaled by 8, so a tenth of the image is near 1."""
+    as intersection over j's area. Lengths are scaled by 8, so a tenth of the image is near 1.
+    `keys` [B, K, 7]: relative to these boxes instead of `location`'s own, [B, M, K, 9]."""
+    keys = location if keys is None else keys
     x1, y1, x2, y2, w, h = (location[..., k] for k in range(6))
-    cx, cy = (x1 + x2) / 2, (y1 + y2) / 2
+    u1, v1, u2, v2, kw, kh = (keys[..., k] for k in range(6))
 
     def pair(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:  # b_j - a_i
         return b[:, None, :] - a[:, :, None]
 
-    overlap_w = (torch.minimum(x2[:, :, None], x2[:, None]) -
-                 torch.maximum(x1[:, :, None], x1[:, None])).clamp(min=0)
-    overlap_h = (torch.minimum(y2[:, :, None], y2[:, None]) -
-                 torch.maximum(y1[:, :, None], y1[:, None])).clamp(min=0)
+    overlap_w = (torch.minimum(x2[:, :, None], u2[:, None]) -
+                 torch.maximum(x1[:, :, None], u1[:, None])).clamp(min=0)
+    overlap_h = (torch.minimum(y2[:, :, None], v2[:, None]) -
+                 torch.maximum(y1[:, :, None], v1[:, None])).clamp(min=0)
     eps = 1e-4
-    log_w, log_h = w.clamp(min=eps).log(), h.clamp(min=eps).log()
-    return torch.stack([8 * pair(cx, cx), 8 * pair(cy, cy),
-                        8 * pair(x2, x1), -8 * pair(x1, x2),
-                        8 * pair(y2, y1), -8 * pair(y1, y2),
-                        pair(log_w, log_w), pair(log_h, log_h),
-                        overlap_w * overlap_h / (w * h).clamp(min=eps)[:, None]], dim=-1)
+
+    def log(t: torch.Tensor) -> torch.Tensor:
+        return t.clamp(min=eps).log()
+
+    return torch.stack([8 * pair((x1 + x2) / 2, (u1 + u2) / 2),
+                        8 * pair((y1 + y2) / 2, (v1 + v2) / 2),
+                        8 * pair(x2, u1), -8 * pair(x1, u2),
+                        8 * pair(y2, v1), -8 * pair(y1, v2),
+                        pair(log(w), log(kw)), pair(log(h), log(kh)),
+                        overlap_w * overlap_h / (kw * kh).clamp(min=eps)[:, None]], dim=-1)
 
 
 class GeometryBias(nn.Module):
@@ -242,6 +259,43 @@ class GeometryValues(nn.Module):
     def of_scene(self, region_loc: torch.Tensor, order: torch.Tensor) -> torch.Tensor:
         """The same for a scene's candidates ([R, 7] regions, [B, M] slots), each pair once."""
         return self(region_loc[None])[0][order[:, :, None], order[:, None, :]]
+
+
+class Pointer(nn.Module):
+    """One more attention, from the head's token after the last layer over the context slots'
+    last-layer inputs, kept apart from the layers' heads so that `--attention-aux` can teach it
+    where to look (the objects a relation compares) without moving a head the match already
+    reads for other instructions: taught on a shared head, the look-alikes of "the leftmost
+    cup" drew that head on "the cup in the kitchen" too (docs/experiment-log.md). It carries
+    back what it read and where that lies relative to the target (an embedding of their
+    relative boxes), added to the token's state by a projection that starts at zero, so a model
+    grown from one without it starts out computing the same function."""
+
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        h = config.hidden_size
+        self.query, self.key, self.value = (nn.Linear(h, h) for _ in range(3))
+        self.where = nn.Sequential(nn.Linear(9, config.pointer), nn.GELU())
+        self.out = nn.Linear(h + config.pointer, h)
+
+    def reset(self) -> None:
+        """A box embedding of order one (as GeometryGates.reset says why), a zero projection."""
+        self.where[0].reset_parameters()
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
+
+    def forward(self, state: torch.Tensor, context: torch.Tensor, context_mask: torch.Tensor,
+                geometry: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The token's state [B, H], the context slots' states [B, N, H] and mask [B, N], where
+        each lies relative to the target [B, N, 9] -> the new state [B, H], the attention
+        [B, N]."""
+        scores = torch.einsum("bh,bnh->bn", self.query(state), self.key(context))
+        attention = (scores / math.sqrt(state.shape[-1])).float().masked_fill(
+            ~context_mask, float("-inf")).softmax(-1).to(context.dtype)
+        where = self.where(geometry.to(self.where[0].weight.dtype))
+        read = torch.cat([torch.einsum("bn,bnh->bh", attention, self.value(context)),
+                          torch.einsum("bn,bnd->bd", attention, where.to(context.dtype))], -1)
+        return state + self.out(read), attention
 
 
 class ImageEmbedder(nn.Module):
@@ -399,6 +453,7 @@ class TargetDependentUniter(nn.Module):
         self.geometry_bias = GeometryBias(config) if config.geometry_bias else None
         self.geometry_gates = GeometryGates(config) if config.geometry_gates else None
         self.geometry_values = GeometryValues(config) if config.geometry_values else None
+        self.pointer = Pointer(config) if config.pointer else None
         self.pooler = nn.Linear(config.hidden_size, config.hidden_size)
         self.classifier = nn.Linear(config.hidden_size, config.num_labels)
         self.apply(self._init_weights)
@@ -408,6 +463,8 @@ class TargetDependentUniter(nn.Module):
             self.geometry_gates.reset()
         if self.geometry_values is not None:
             self.geometry_values.reset()
+        if self.pointer is not None:
+            self.pointer.reset()
 
     @staticmethod
     def _init_weights(module: nn.Module) -> None:
@@ -449,9 +506,9 @@ class TargetDependentUniter(nn.Module):
     def encode(self, batch: Batch, features: torch.Tensor | None = None,
                output_attentions: bool = False, only: int | None = None,
                maps_of: torch.Tensor | None = None,
-               inputs: tuple[torch.Tensor, torch.Tensor] | None = None
-               ) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, ...] | None]:
-        """Final hidden states [B, L, H], key mask [B, L], per-layer attention (on request).
+               inputs: tuple[torch.Tensor, torch.Tensor] | None = None) -> Encoded:
+        """Final hidden states [B, L, H], key mask [B, L], per-layer attention (on request), the
+        pointer's attention [B, N] (with `pointer`; it reads the head's token, see `head_token`).
         `only`: the last layer computes that position alone, [B, 1, H]: exact for a head that
         reads one token, and it skips most of the last layer's work. `maps_of`: the attention
         returned is of these sequences only, [len, heads, L, L] per layer. `inputs`: `embed`'s
@@ -479,12 +536,21 @@ class TargetDependentUniter(nn.Module):
             if self.geometry_gates is not None:
                 gated = self.geometry_gates.gated(i, patterns[i], x)
                 bias = gated if bias is None else bias + gated
+            last_input = x
             x, probs = layer(x, key_mask, bias, only if i == last else None,
                              shared if i == 0 else None, maps_of,
                              None if values is None else (pairs, values.out[i]))
             if output_attentions or maps_of is not None:
                 attentions.append(probs)
-        return x, key_mask, tuple(attentions) if attentions else None
+        pointed = None
+        if self.pointer is not None:
+            at = 0 if only is not None else self.head_token(layout)
+            where = relative_geometry(batch.region_loc[batch.target_index][:, None].float(),
+                                      batch.region_loc[batch.context_index].float())[:, 0]
+            state, pointed = self.pointer(x[:, at], last_input[:, layout.context],
+                                          batch.context_mask, where)
+            x = torch.cat([x[:, :at], state[:, None], x[:, at + 1:]], dim=1)
+        return Encoded(x, key_mask, tuple(attentions) if attentions else None, pointed)
 
     def head_token(self, layout: SequenceLayout) -> int:
         """The position the head reads: [CLS], or the target token right after the text."""
@@ -502,13 +568,15 @@ class TargetDependentUniter(nn.Module):
         the shortcuts (the viewer draws one candidate's maps of a scene it scores)."""
         layout = batch.layout
         if output_attentions or output_hidden:
-            x, key_mask, attentions = self.encode(batch, output_attentions=output_attentions)
+            x, key_mask, attentions, pointed = self.encode(batch,
+                                                           output_attentions=output_attentions)
             logits = self.head(x, layout)
         else:   # only the head's token through the last layer
-            x, key_mask, attentions = self.encode(batch, only=self.head_token(layout),
-                                                  maps_of=maps_of)
+            x, key_mask, attentions, pointed = self.encode(batch, only=self.head_token(layout),
+                                                           maps_of=maps_of)
             logits = self.classifier(torch.tanh(self.pooler(x[:, 0])))
         loss = (F.cross_entropy(logits.float(), batch.labels)
                 if batch.labels is not None else None)
         return ModelOutput(logits=logits, loss=loss, attentions=attentions,
-                           hidden=x if output_hidden else None, key_mask=key_mask)
+                           hidden=x if output_hidden else None, key_mask=key_mask,
+                           pointer=pointed)

@@ -104,14 +104,21 @@ def explain_candidates(model: TargetDependentUniter, encoding: Encoding, regions
     with torch.enable_grad():
         x, key_mask = model.embed(batch)
         x = x.detach().requires_grad_(True)
-        hidden, _, attentions = model.encode(batch, output_attentions=True,
-                                             inputs=(x, key_mask))
+        hidden, _, attentions, pointer = model.encode(batch, output_attentions=True,
+                                                      inputs=(x, key_mask))
         logits = model.head(hidden, layout)
         margin = (logits[:, 1] - logits[:, 0]).float().sum()
-        grads = torch.autograd.grad(margin, [x, *attentions])
+        pointers = [] if pointer is None else [pointer]
+        grads = torch.autograd.grad(margin, [x, *attentions, *pointers])
     relevance = torch.eye(layout.length).expand(len(candidates), -1, -1)
-    for a, da in zip(attentions, grads[1:], strict=True):
+    for a, da in zip(attentions, grads[1:1 + len(attentions)], strict=True):
+        before_last = relevance
         weighted = (da.float() * a.detach().float()).clamp(min=0).mean(1)
         relevance = relevance + weighted @ relevance
+    if pointer is not None:   # the head's token also read the last layer's inputs through it
+        weighted = (grads[-1].float() * pointer.detach().float()).clamp(min=0)
+        relevance = relevance.clone()
+        relevance[:, model.head_token(layout)] += torch.einsum(
+            "cn,cnl->cl", weighted, before_last[:, layout.context])
     grad_input = (grads[0].float() * x.detach().float()).sum(-1)
     return relevance, grad_input, logits.detach().float()

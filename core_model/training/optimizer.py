@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import torch
 
+from .start import GROWABLE
 from .train_config import TrainConfig
 
 
@@ -16,10 +17,10 @@ def learning_rate(step: int, cfg: TrainConfig) -> float:
 
 
 def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
-    """AdamW; no weight decay on biases, LayerNorms and other 1-d parameters; the geometry
-    bias's, gates' and values' own learning rate scaled by cfg.geometry_lr_scale (`lr_scale`
-    of their groups)."""
-    geometry = {id(p) for name in ("geometry_bias", "geometry_gates", "geometry_values")
+    """AdamW; no weight decay on biases, LayerNorms and other 1-d parameters; the learning rate
+    of the modules a model may grow from zero (start.GROWABLE: the geometry bias, gates and
+    values, the pointer) scaled by cfg.geometry_lr_scale (`lr_scale` of their groups)."""
+    geometry = {id(p) for name in GROWABLE
                 if getattr(model, name, None) is not None
                 for p in getattr(model, name).parameters()}
     trainable = [p for p in model.parameters() if p.requires_grad]

@@ -328,7 +328,7 @@ def task_loss(model: Pretrainer, corpus: PretrainCorpus, task: str, chosen: list
                            (p, *itm_negative(corpus, p, cfg, rng)))
             labels.append(int(positive))
         batch = pair_batch(corpus, triples)
-        hidden, key_mask, _ = backbone.encode(batch)
+        hidden, key_mask, _, _ = backbone.encode(batch)
         layout = batch.layout
         logits = backbone.head(hidden, layout)
         target = torch.tensor(labels)
@@ -353,7 +353,7 @@ def task_loss(model: Pretrainer, corpus: PretrainCorpus, task: str, chosen: list
     if task == "mlm":
         batch.input_ids, labels = mask_tokens(batch.input_ids, batch.text_mask, cfg.mask_prob,
                                               corpus.random_ids, corpus.mask_id, gen)
-        hidden, _, _ = backbone.encode(batch)
+        hidden = backbone.encode(batch).hidden
         picked = labels >= 0
         text = hidden[:, batch.layout.text]
         return F.cross_entropy(model.mlm_logits(text[picked]).float(), labels[picked])
@@ -364,7 +364,7 @@ def task_loss(model: Pretrainer, corpus: PretrainCorpus, task: str, chosen: list
     keep = torch.ones(len(features), 1, dtype=features.dtype)
     keep[masked_regions] = 0
     features = features * keep + (1 - keep) * model.heads.region_mask.to(features.dtype)
-    hidden, _, _ = backbone.encode(batch, features=features)
+    hidden = backbone.encode(batch, features=features).hidden
     at_slots = hidden[:, batch.layout.context][slots]
     keys = [p.image for p in chosen]   # pair_batch laid the regions out in this order
     if task == "mrfr":

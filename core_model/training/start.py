@@ -20,7 +20,7 @@ from .train_config import TrainConfig
 from .uniter_init import apply_uniter_init
 
 # Config switches whose modules a model may add on top of an --init that lacks them.
-GROWABLE = ("geometry_bias", "geometry_gates", "geometry_values")
+GROWABLE = ("geometry_bias", "geometry_gates", "geometry_values", "pointer")
 
 
 def initial_model(model_config: ModelConfig, cfg: TrainConfig, tokenizer: InstructionTokenizer,
@@ -81,8 +81,8 @@ def init_from(model: TargetDependentUniter, path: str | Path,
               tokenizer: InstructionTokenizer) -> None:
     """Start from a checkpoint, a fine-tuning run's best/, or a pretraining run's backbone/
     checkpoint (its ITM head initialises the classifier: same shape, same meaning). The configs
-    must agree, except that the model may add a geometry bias the source lacks: it starts at
-    zero, so the grown model starts out computing the source's function."""
+    must agree, except that the model may add a GROWABLE module the source lacks: each starts
+    at zero, so the grown model starts out computing the source's function."""
     folder = resolve_checkpoint(path)
     source, source_tokenizer, _ = load_checkpoint(folder, backbone=attached_backbone(model))
     here, there = model.config.to_dict(), source.config.to_dict()

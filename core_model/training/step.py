@@ -51,9 +51,12 @@ class Batches:
 def aux_value(a: AuxLoss, out: ModelOutput, batch: Batch, labels: torch.Tensor
               ) -> torch.Tensor:
     """An auxiliary loss on what it reads: the target token's final state [B, H], or its
-    last-layer attention over the context slots [B, heads, N] (with a held reference's)."""
+    attention over the context slots [B, heads, N]: the pointer's where the model has one (as
+    one head), else the last layer's (with a held reference's)."""
     layout = batch.layout
     if a.heads.reads == "target_attention":
+        if out.pointer is not None:
+            return a.heads.loss(out.pointer[:, None], labels)
         attention = out.attentions[-1][:, :, layout.target, layout.context]
         return a.heads.loss(attention, labels, a.heads.reference_attention(batch))
     return a.heads.loss(out.hidden[:, layout.target], labels)
@@ -70,7 +73,8 @@ def train_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: 
         group["lr"] = lr * group.get("lr_scale", 1.0)
     with amp:
         attention = any(a.heads.reads == "target_attention" for a, _ in aux)
-        out = model(batch, output_hidden=bool(aux), output_attentions=attention)
+        pointer = getattr(model, "module", model).config.pointer
+        out = model(batch, output_hidden=bool(aux), output_attentions=attention and not pointer)
         loss = out.loss
         if batch.groups is not None:
             loss = (balanced_pair_loss(out.logits, batch.labels)

@@ -48,7 +48,7 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
     started = time.time()
     rank, world = distributed()
     out = Path(out)
-    check_start(out, cfg, world, resume)
+    check_start(out, cfg, world, resume, model_config)
     tokenizer = InstructionTokenizer(max_len=model_config.max_text_len)
     backbone, model_config = vision_backbone(model_config, cfg)
     state = None
@@ -111,7 +111,8 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
     return summary
 
 
-def check_start(out: Path, cfg: TrainConfig, world: int, resume: bool) -> None:
+def check_start(out: Path, cfg: TrainConfig, world: int, resume: bool,
+                model_config: ModelConfig) -> None:
     """Refuse, before any work, to overwrite a run, to split a batch unevenly or to hold an
     attention with nothing to hold it to."""
     if not resume and (out / LATEST_DIR / STATE_FILE).is_file():
@@ -122,6 +123,10 @@ def check_start(out: Path, cfg: TrainConfig, world: int, resume: bool) -> None:
     if cfg.attention_hold > 0 and (cfg.attention_aux <= 0 or not cfg.init):
         raise ValueError("--attention-hold holds --attention-aux's head where the --init "
                          "model put it: pass both")
+    if cfg.attention_hold > 0 and model_config.pointer:
+        raise ValueError("--attention-aux supervises the pointer of a model that has one, and "
+                         "the pointer is its own: there is no head to hold (drop "
+                         "--attention-hold)")
 
 
 def held_reference(model_config: ModelConfig, cfg: TrainConfig, tokenizer: InstructionTokenizer,
