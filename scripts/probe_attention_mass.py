@@ -4,7 +4,9 @@ For samples of a split whose relation compares the candidate with other objects 
 of "next to the blue can", the look-alikes of an extreme; `attention_labels` in
 core_model/training/attention_aux.py, which `tdu train --attention-aux` trains on), the mean
 attention of the target token, per layer and head, on those objects' regions and on all
-regions. Chance is the compared regions' share of the regions times the second figure.
+regions. Chance is the compared regions' share of the regions times the second figure. A
+model with a pointer (`--set pointer=D`), which that loss then supervises instead, gets a row
+for the pointer too.
 
 With --look-alikes, the other rows instead: positives that loss does not supervise whose target
 has a look-alike (same kind and colour) in the scene, and the mass on the look-alikes' regions.
@@ -21,6 +23,7 @@ import argparse
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from core_model.data.dataset import MLUFIDataset, split_for_checkpoint
 from core_model.data.samples import object_looks, region_owners
@@ -60,9 +63,10 @@ def lookalike_rows(dataset: MLUFIDataset) -> tuple[np.ndarray, np.ndarray]:
 
 @torch.no_grad()
 def attention_mass(checkpoint: str, data: str, split: str, samples: int, look_alikes: bool,
-                   domain: str | None) -> tuple[np.ndarray, np.ndarray, float, int]:
-    """([layers, heads] mass on the compared (or look-alike) regions, [layers, heads] mass on
-    all regions, those regions' mean share of the context, samples read)."""
+                   domain: str | None) -> tuple[np.ndarray, np.ndarray, float, int, int]:
+    """([rows, heads] mass on the compared (or look-alike) regions, [rows, heads] mass on all
+    regions, those regions' mean share of the context, samples read, layers). Rows: the layers,
+    then the pointer's (in the first column) where the model has one."""
     model, tokenizer, _ = load_checkpoint(checkpoint)
     dataset = split_for_checkpoint(data, split, model.config, tokenizer,
                                    read_meta(resolve_checkpoint(checkpoint)), size=None,
@@ -85,10 +89,14 @@ def attention_mass(checkpoint: str, data: str, split: str, samples: int, look_al
         layout = batch.layout
         on = torch.from_numpy(marks[chunk, :layout.num_regions]).float()
         maps = torch.stack([a[:, :, layout.target, layout.context] for a in out.attentions], 1)
+        if out.pointer is not None:
+            pointer = F.pad(out.pointer[:, None, None], (0, 0, 0, maps.shape[2] - 1))
+            maps = torch.cat([maps, pointer], 1)
         on_sum = on_sum + (maps * on[:, None, None]).sum(-1).sum(0).numpy()
         all_sum = all_sum + maps.sum(-1).sum(0).numpy()
         share += (on.sum(1) / batch.context_mask.sum(1)).tolist()
-    return on_sum / len(rows), all_sum / len(rows), float(np.mean(share)), len(rows)
+    return (on_sum / len(rows), all_sum / len(rows), float(np.mean(share)), len(rows),
+            len(model.layers))
 
 
 def main() -> None:
@@ -103,15 +111,17 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(1)
     for checkpoint in args.checkpoint:
-        on, every, share, n = attention_mass(checkpoint, args.data, args.split, args.samples,
+        on, every, share, n, layers = attention_mass(checkpoint, args.data, args.split, args.samples,
                                              args.look_alikes, args.domain)
         what = "look-alike" if args.look_alikes else "compared"
         print(f"{checkpoint}: {n} samples; the {what} regions are {share:.1%} of the context")
         print(f"| layer | head | on the {what} regions | on all regions |")
         print("|---|---|---|---|")
         for layer in range(on.shape[0]):
-            for head in range(on.shape[1]):
-                print(f"| {layer} | {head} | {on[layer, head]:.3f} | {every[layer, head]:.3f} |")
+            for head in range(on.shape[1] if layer < layers else 1):
+                name = (layer, head) if layer < layers else ("pointer", "")
+                print(f"| {name[0]} | {name[1]} | {on[layer, head]:.3f} | "
+                      f"{every[layer, head]:.3f} |")
         print()
 
 

@@ -249,3 +249,25 @@ def test_probe_attention_mass_reads_the_look_alikes_of_unsupervised_positives(ti
     assert found and int(found[1]) > 0 and 0 < float(found[2]) < 100, out
     rows = re.findall(r"^\| \d \| \d \| ([\d.]+) \| ([\d.]+) \|$", out, re.M)
     assert rows and all(0 <= float(a) <= float(b) <= 1 for a, b in rows), out
+
+
+def test_probe_attention_mass_gives_a_pointers_row(tiny_run, data, tmp_path):
+    """A model with a pointer (here grown on the tiny run, so it attends evenly) gets one more
+    row, whose mass over all regions is the whole of its attention."""
+    import dataclasses
+    import shutil
+
+    from core_model.model.checkpoint import load_checkpoint, read_meta, save_checkpoint
+    from core_model.model.model import TargetDependentUniter
+    from core_model.training.start import init_from
+    folder = tmp_path / "pointer"
+    shutil.copytree(tiny_run / "best", folder)
+    model, tokenizer, _ = load_checkpoint(folder)
+    grown = TargetDependentUniter(dataclasses.replace(model.config, pointer=4))
+    init_from(grown, folder, tokenizer)
+    save_checkpoint(folder, grown, tokenizer, extra=read_meta(folder)["extra"])
+    out = script("probe_attention_mass.py", "--checkpoint", folder, "--data", data,
+                 "--split", "train", cwd=tmp_path)
+    found = re.findall(r"^\| pointer \|  \| ([\d.]+) \| ([\d.]+) \|$", out, re.M)
+    assert len(found) == 1 and 0 <= float(found[0][0]) <= float(found[0][1]), out
+    assert float(found[0][1]) == pytest.approx(1.0, abs=2e-3), out

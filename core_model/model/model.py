@@ -262,14 +262,16 @@ class GeometryValues(nn.Module):
 
 
 class Pointer(nn.Module):
-    """One more attention, from the head's token after the last layer over the context slots'
-    last-layer inputs, kept apart from the layers' heads so that `--attention-aux` can teach it
+    """One more attention, from the head's token over the context slots, both as the last layer
+    takes them in, kept apart from the layers' heads so that `--attention-aux` can teach it
     where to look (the objects a relation compares) without moving a head the match already
     reads for other instructions: taught on a shared head, the look-alikes of "the leftmost
     cup" drew that head on "the cup in the kitchen" too (docs/experiment-log.md). It carries
     back what it read and where that lies relative to the target (an embedding of their
-    relative boxes), added to the token's state by a projection that starts at zero, so a model
-    grown from one without it starts out computing the same function."""
+    relative boxes), added to the token's input to the last layer, whose feed-forward can then
+    combine it with the relation's words (added after the last layer, only the head's one
+    nonlinearity could, and the match did not use it). The projection starts at zero, so a
+    model grown from one without it starts out computing the same function."""
 
     def __init__(self, config: ModelConfig):
         super().__init__()
@@ -508,7 +510,8 @@ class TargetDependentUniter(nn.Module):
                maps_of: torch.Tensor | None = None,
                inputs: tuple[torch.Tensor, torch.Tensor] | None = None) -> Encoded:
         """Final hidden states [B, L, H], key mask [B, L], per-layer attention (on request), the
-        pointer's attention [B, N] (with `pointer`; it reads the head's token, see `head_token`).
+        pointer's attention [B, N] (with `pointer`: it adds to the head's token before the last
+        layer, `head_token`).
         `only`: the last layer computes that position alone, [B, 1, H]: exact for a head that
         reads one token, and it skips most of the last layer's work. `maps_of`: the attention
         returned is of these sequences only, [len, heads, L, L] per layer. `inputs`: `embed`'s
@@ -527,7 +530,7 @@ class TargetDependentUniter(nn.Module):
         values = self.geometry_values
         pairs = (None if values is None else values.of_scene(batch.region_loc, order)
                  if batch.one_scene else values(batch.region_loc[order]))
-        attentions = []
+        attentions, pointed = [], None
         last = len(self.layers) - 1
         # a scene's candidates differ only at the target token until the first layer mixes it in
         shared = (layout.target if batch.one_scene and x.shape[0] > 1
@@ -536,21 +539,25 @@ class TargetDependentUniter(nn.Module):
             if self.geometry_gates is not None:
                 gated = self.geometry_gates.gated(i, patterns[i], x)
                 bias = gated if bias is None else bias + gated
-            last_input = x
+            if i == last and self.pointer is not None:
+                x, pointed = self._point(x, batch)
             x, probs = layer(x, key_mask, bias, only if i == last else None,
                              shared if i == 0 else None, maps_of,
                              None if values is None else (pairs, values.out[i]))
             if output_attentions or maps_of is not None:
                 attentions.append(probs)
-        pointed = None
-        if self.pointer is not None:
-            at = 0 if only is not None else self.head_token(layout)
-            where = relative_geometry(batch.region_loc[batch.target_index][:, None].float(),
-                                      batch.region_loc[batch.context_index].float())[:, 0]
-            state, pointed = self.pointer(x[:, at], last_input[:, layout.context],
-                                          batch.context_mask, where)
-            x = torch.cat([x[:, :at], state[:, None], x[:, at + 1:]], dim=1)
         return Encoded(x, key_mask, tuple(attentions) if attentions else None, pointed)
+
+    def _point(self, x: torch.Tensor, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """The last layer's input with the pointer's read added at the head's token, and the
+        pointer's attention [B, N]."""
+        layout = batch.layout
+        at = self.head_token(layout)
+        where = relative_geometry(batch.region_loc[batch.target_index][:, None].float(),
+                                  batch.region_loc[batch.context_index].float())[:, 0]
+        state, attention = self.pointer(x[:, at], x[:, layout.context], batch.context_mask,
+                                        where)
+        return torch.cat([x[:, :at], state[:, None], x[:, at + 1:]], dim=1), attention
 
     def head_token(self, layout: SequenceLayout) -> int:
         """The position the head reads: [CLS], or the target token right after the text."""

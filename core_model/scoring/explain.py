@@ -111,14 +111,14 @@ def explain_candidates(model: TargetDependentUniter, encoding: Encoding, regions
         pointers = [] if pointer is None else [pointer]
         grads = torch.autograd.grad(margin, [x, *attentions, *pointers])
     relevance = torch.eye(layout.length).expand(len(candidates), -1, -1)
-    for a, da in zip(attentions, grads[1:1 + len(attentions)], strict=True):
-        before_last = relevance
+    last = len(attentions) - 1
+    for i, (a, da) in enumerate(zip(attentions, grads[1:1 + len(attentions)], strict=True)):
+        if i == last and pointer is not None:   # the head's token read the regions through it
+            read = (grads[-1].float() * pointer.detach().float()).clamp(min=0)
+            relevance = relevance.clone()
+            relevance[:, model.head_token(layout)] += torch.einsum(
+                "cn,cnl->cl", read, relevance[:, layout.context])
         weighted = (da.float() * a.detach().float()).clamp(min=0).mean(1)
         relevance = relevance + weighted @ relevance
-    if pointer is not None:   # the head's token also read the last layer's inputs through it
-        weighted = (grads[-1].float() * pointer.detach().float()).clamp(min=0)
-        relevance = relevance.clone()
-        relevance[:, model.head_token(layout)] += torch.einsum(
-            "cn,cnl->cl", weighted, before_last[:, layout.context])
     grad_input = (grads[0].float() * x.detach().float()).sum(-1)
     return relevance, grad_input, logits.detach().float()
