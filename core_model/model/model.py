@@ -269,9 +269,9 @@ class Pointer(nn.Module):
     cup" drew that head on "the cup in the kitchen" too (docs/experiment-log.md). It carries
     back what it read and where that lies relative to the target (an embedding of their
     relative boxes), added to the token's input to the last layer, whose feed-forward can then
-    combine it with the relation's words (added after the last layer, only the head's one
-    nonlinearity could, and the match did not use it). The projection starts at zero, so a
-    model grown from one without it starts out computing the same function."""
+    combine it with the relation's words (after the last layer only the head's one tanh layer
+    could). The projection starts at zero, so a model grown from one without it starts out
+    computing the same function."""
 
     def __init__(self, config: ModelConfig):
         super().__init__()

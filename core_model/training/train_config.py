@@ -88,7 +88,8 @@ class TrainConfig:
                                   "candidate stands in each (left of its anchor, the leftmost "
                                   "of its look-alikes, ...); generated data; default 0")
     attention_aux: float = setting(0.0, "weight of an auxiliary loss pulling one head of the "
-                                   "target token's last-layer attention onto the regions of "
+                                   "target token's last-layer attention (the model's pointer, "
+                                   "--set pointer=D, where it has one) onto the regions of "
                                    "what its relation compares (the anchor of \"left of the "
                                    "can\", an extreme's look-alikes); generated data; default 0")
     attention_hold: float = setting(0.0, "with --attention-aux: weight of a term keeping that "
