@@ -114,7 +114,7 @@ def train(data: str | Path, out: str | Path, model_config: ModelConfig, cfg: Tra
 def check_start(out: Path, cfg: TrainConfig, world: int, resume: bool,
                 model_config: ModelConfig) -> None:
     """Refuse, before any work, to overwrite a run, to split a batch unevenly or to hold an
-    attention with nothing to hold it to."""
+    attention with nothing to hold it to (or a pointer, which no other head shares)."""
     if not resume and (out / LATEST_DIR / STATE_FILE).is_file():
         raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or "
                               f"choose another --out")
